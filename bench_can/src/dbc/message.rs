@@ -1,0 +1,276 @@
+//! One message: id, size, frame format, cycle time, signals, and the generic codec.
+
+use std::time::Duration;
+
+use socketcan::Id;
+
+use super::error::DbcError;
+use super::signal::{Clamped, Multiplexing, SignalDef};
+
+/// A message as the DBC defines it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MessageDef {
+    pub(crate) name: String,
+    pub(crate) id: Id,
+    pub(crate) size: usize,
+    pub(crate) is_fd: bool,
+    pub(crate) brs: bool,
+    pub(crate) cycle_time: Option<Duration>,
+    pub(crate) send_type: Option<String>,
+    pub(crate) transmitters: Vec<String>,
+    pub(crate) comment: Option<String>,
+    pub(crate) signals: Vec<SignalDef>,
+    pub(crate) line: Option<usize>,
+}
+
+/// The result of encoding: the payload and the signals that had to be clamped.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Encoded {
+    /// The payload, exactly [`MessageDef::size`] bytes.
+    pub payload: Vec<u8>,
+    /// Every value that was out of range and was clamped (empty when all fitted).
+    pub clamped: Vec<Clamped>,
+}
+
+/// One decoded signal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SignalValue {
+    /// Signal name.
+    pub name: String,
+    /// Raw integer (sign-extended); for float signals the bit pattern.
+    pub raw: i128,
+    /// Physical value, raw * factor + offset.
+    pub value: f64,
+    /// Whether the value lies in the DBC range (see [`SignalDef::in_range`]).
+    pub in_range: bool,
+}
+
+/// The signals of one decoded payload, in DBC order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decoded {
+    /// Message name.
+    pub message: String,
+    /// Every signal of the message.
+    pub signals: Vec<SignalValue>,
+}
+
+impl Decoded {
+    /// The physical value of the named signal.
+    pub fn get(&self, signal: &str) -> Option<f64> {
+        self.signals
+            .iter()
+            .find(|s| s.name == signal)
+            .map(|s| s.value)
+    }
+}
+
+impl MessageDef {
+    /// Message name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// CAN id (standard or extended).
+    pub fn id(&self) -> Id {
+        self.id
+    }
+    /// The id as a SocketCAN id word: 11 or 29 bits, `CAN_EFF_FLAG` set if extended.
+    pub fn id_word(&self) -> u32 {
+        id_word(self.id)
+    }
+    /// Payload size in bytes.
+    pub fn size(&self) -> usize {
+        self.size
+    }
+    /// Sent as a CAN FD frame (`VFrameFormat` is `StandardCAN_FD` or `ExtendedCAN_FD`).
+    pub fn is_fd(&self) -> bool {
+        self.is_fd
+    }
+    /// CAN FD with bit-rate switching (`CANFD_BRS`, default on). False for classical.
+    pub fn brs(&self) -> bool {
+        self.is_fd && self.brs
+    }
+    /// `GenMsgCycleTime`, if the DBC gives one (0 means none).
+    pub fn cycle_time(&self) -> Option<Duration> {
+        self.cycle_time
+    }
+    /// `GenMsgSendType`, resolved to its enumeration name.
+    pub fn send_type(&self) -> Option<&str> {
+        self.send_type.as_deref()
+    }
+    /// Transmitting nodes (the `BO_` transmitter and any `BO_TX_BU_` ones).
+    pub fn transmitters(&self) -> &[String] {
+        &self.transmitters
+    }
+    /// The `CM_ BO_` comment.
+    pub fn comment(&self) -> Option<&str> {
+        self.comment.as_deref()
+    }
+    /// Signals in DBC order.
+    pub fn signals(&self) -> &[SignalDef] {
+        &self.signals
+    }
+    /// Line of the `BO_` statement, when known.
+    pub fn line(&self) -> Option<usize> {
+        self.line
+    }
+
+    /// The signal of that name.
+    pub fn signal(&self, name: &str) -> Result<&SignalDef, DbcError> {
+        self.signal_index(name).map(|i| &self.signals[i])
+    }
+
+    /// Index of the signal of that name in [`signals`](Self::signals).
+    pub fn signal_index(&self, name: &str) -> Result<usize, DbcError> {
+        self.signals
+            .iter()
+            .position(|s| s.name == name)
+            .ok_or_else(|| DbcError::UnknownSignal {
+                message: self.name.clone(),
+                signal: name.to_string(),
+                known: self
+                    .signals
+                    .iter()
+                    .map(|s| s.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })
+    }
+
+    fn check_supported(&self) -> Result<(), DbcError> {
+        if self
+            .signals
+            .iter()
+            .any(|s| matches!(s.multiplexing, Multiplexing::Multiplexed(_)))
+        {
+            return Err(DbcError::Unsupported {
+                message: self.name.clone(),
+                what: "a multiplexed message".to_string(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Encodes physical values into a payload of [`size`](Self::size) bytes.
+    ///
+    /// Signals not named are encoded as raw 0. Values outside the DBC range (or the raw
+    /// range, if narrower) are clamped to the limit and reported in
+    /// [`Encoded::clamped`]; they are never wrapped. NaN, an unknown signal name or a
+    /// name given twice is an error.
+    pub fn encode(&self, values: &[(&str, f64)]) -> Result<Encoded, DbcError> {
+        self.check_supported()?;
+        let mut payload = vec![0u8; self.size];
+        let mut clamped = Vec::new();
+        let mut seen = vec![false; self.signals.len()];
+        for &(name, value) in values {
+            let index = self.signal_index(name)?;
+            if std::mem::replace(&mut seen[index], true) {
+                return Err(DbcError::DuplicateValue {
+                    message: self.name.clone(),
+                    signal: name.to_string(),
+                });
+            }
+            if let Some(c) = self.encode_signal(index, value, &mut payload)? {
+                clamped.push(c);
+            }
+        }
+        Ok(Encoded { payload, clamped })
+    }
+
+    /// Encodes one signal, by index, into an existing payload; returns the clamp
+    /// report if the value had to be clamped.
+    pub fn encode_signal(
+        &self,
+        index: usize,
+        value: f64,
+        payload: &mut [u8],
+    ) -> Result<Option<Clamped>, DbcError> {
+        let signal = self.signal_at(index)?;
+        self.check_len(payload.len())?;
+        let (bits, clamped) = signal.physical_to_bits(&self.name, value)?;
+        signal
+            .insert_bits(payload, bits)
+            .ok_or_else(|| self.length_error(payload.len()))?;
+        Ok(clamped)
+    }
+
+    /// Decodes every signal of a payload. The payload must be exactly
+    /// [`size`](Self::size) bytes. Out-of-range values are decoded and flagged
+    /// ([`SignalValue::in_range`]), not rejected: a log decoder wants to see them.
+    pub fn decode(&self, payload: &[u8]) -> Result<Decoded, DbcError> {
+        self.check_supported()?;
+        self.check_len(payload.len())?;
+        let mut signals = Vec::with_capacity(self.signals.len());
+        for signal in &self.signals {
+            let bits = signal
+                .extract_bits(payload)
+                .ok_or_else(|| self.length_error(payload.len()))?;
+            let value = signal.bits_to_physical(bits);
+            let raw = match signal.kind {
+                super::signal::ValueKind::Integer { .. } => signal.bits_to_raw(bits),
+                _ => i128::from(bits),
+            };
+            signals.push(SignalValue {
+                name: signal.name.clone(),
+                raw,
+                value,
+                in_range: signal.in_range(value),
+            });
+        }
+        Ok(Decoded {
+            message: self.name.clone(),
+            signals,
+        })
+    }
+
+    /// Decodes one signal, by index, from a payload of the right length.
+    pub fn decode_signal(&self, index: usize, payload: &[u8]) -> Result<f64, DbcError> {
+        let signal = self.signal_at(index)?;
+        self.check_len(payload.len())?;
+        let bits = signal
+            .extract_bits(payload)
+            .ok_or_else(|| self.length_error(payload.len()))?;
+        Ok(signal.bits_to_physical(bits))
+    }
+
+    fn signal_at(&self, index: usize) -> Result<&SignalDef, DbcError> {
+        self.signals
+            .get(index)
+            .ok_or_else(|| DbcError::UnknownSignal {
+                message: self.name.clone(),
+                signal: format!("#{index}"),
+                known: format!("{} signals", self.signals.len()),
+            })
+    }
+
+    fn check_len(&self, len: usize) -> Result<(), DbcError> {
+        if len == self.size {
+            Ok(())
+        } else {
+            Err(self.length_error(len))
+        }
+    }
+
+    fn length_error(&self, len: usize) -> DbcError {
+        DbcError::PayloadLength {
+            message: self.name.clone(),
+            expected: self.size,
+            actual: len,
+        }
+    }
+}
+
+/// SocketCAN id word of an id: `CAN_EFF_FLAG` (bit 31) set for extended ids.
+pub(crate) fn id_word(id: Id) -> u32 {
+    match id {
+        Id::Standard(s) => u32::from(s.as_raw()),
+        Id::Extended(e) => e.as_raw() | 0x8000_0000,
+    }
+}
+
+/// An id as candump writes it: 3 hex digits for standard, 8 for extended.
+pub fn format_id(id: Id) -> String {
+    match id {
+        Id::Standard(s) => format!("{:03X}", s.as_raw()),
+        Id::Extended(e) => format!("{:08X}", e.as_raw()),
+    }
+}

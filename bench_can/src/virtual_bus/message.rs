@@ -1,0 +1,420 @@
+//! The messages between broker and participants.
+//!
+//! Each message is one `SOCK_SEQPACKET` record, so boundaries are kept by the kernel and
+//! a reader never sees half a frame. Layout (little-endian integers; the frame itself in
+//! the kernel's native-endian `can_frame`/`canfd_frame` layout):
+//!
+//! | offset | size | field |
+//! |---|---|---|
+//! | 0 | 1 | magic `0xCB` |
+//! | 1 | 1 | kind ([`Kind`]) |
+//! | 2 | 1 | flags (bit 0: own message echoed back) |
+//! | 3 | 1 | reserved, 0 |
+//! | 4 | 4 | aux: filter count, error mask, switch value, participant id |
+//! | 8 | 8 | timestamp, ns of bus time |
+//! | 16 | … | body: a 16- or 72-byte frame, filters, text, or statistics |
+//!
+//! Everything read from a socket is validated ([`decode`]): bytes from another process
+//! are untrusted, and garbage produces a [`MessageError`] naming what is wrong.
+
+use thiserror::Error;
+
+use crate::filter::CanFilter;
+use crate::frame::{self, CANFD_MTU, CanAnyFrame, RawFrameError};
+
+/// First byte of every message.
+pub const MAGIC: u8 = 0xCB;
+/// Header length.
+pub const HEADER: usize = 16;
+/// Largest message: header plus the largest body (a filter list of 64 entries).
+pub const MAX_MESSAGE: usize = HEADER + 8 * MAX_FILTERS;
+/// Most filters one participant may set (the kernel allows more; 64 is plenty here).
+pub const MAX_FILTERS: usize = 64;
+
+/// Message kinds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Kind {
+    /// A frame (both directions).
+    Frame = 1,
+    /// Replace the receive filters.
+    SetFilters = 2,
+    /// Set the error-frame mask.
+    SetErrorMask = 3,
+    /// Switch receive-own-messages.
+    SetRecvOwn = 4,
+    /// Set the virtual clock (switches the bus to virtual time).
+    SetTime = 5,
+    /// Ask for wire statistics.
+    StatsRequest = 6,
+    /// Wire statistics.
+    StatsReply = 7,
+    /// First message of a participant: a label.
+    Hello = 8,
+    /// The broker's answer to Hello.
+    Welcome = 9,
+    /// The broker refused a message.
+    Error = 10,
+}
+
+impl Kind {
+    fn from_u8(b: u8) -> Option<Kind> {
+        Some(match b {
+            1 => Kind::Frame,
+            2 => Kind::SetFilters,
+            3 => Kind::SetErrorMask,
+            4 => Kind::SetRecvOwn,
+            5 => Kind::SetTime,
+            6 => Kind::StatsRequest,
+            7 => Kind::StatsReply,
+            8 => Kind::Hello,
+            9 => Kind::Welcome,
+            10 => Kind::Error,
+            _ => return None,
+        })
+    }
+}
+
+/// Wire statistics as the broker reports them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Stats {
+    /// Frames carried.
+    pub frames: u64,
+    /// Bits on the wire, stuff bits included.
+    pub bits: u64,
+    /// Time the wire was busy, ns.
+    pub busy_ns: u64,
+    /// Start of the first frame, ns (0 if none).
+    pub first_ns: u64,
+    /// Bus time when the statistics were taken, ns.
+    pub now_ns: u64,
+    /// Frames dropped because a participant did not read (receive overflow).
+    pub dropped: u64,
+}
+
+impl Stats {
+    /// Bus load in percent from the first frame to `now_ns`.
+    pub fn load_percent(&self) -> f64 {
+        if self.frames == 0 || self.now_ns <= self.first_ns {
+            0.0
+        } else {
+            100.0 * self.busy_ns as f64 / (self.now_ns - self.first_ns) as f64
+        }
+    }
+}
+
+/// What the broker tells a participant that joined.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Welcome {
+    /// This participant's number on the bus.
+    pub participant: u32,
+    /// Bus time now.
+    pub now_ns: u64,
+    /// The bus runs on virtual time.
+    pub virtual_time: bool,
+    /// Nominal bit rate.
+    pub bitrate: u32,
+    /// CAN FD data bit rate.
+    pub data_bitrate: u32,
+}
+
+/// A decoded message.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Message {
+    /// A frame; `timestamp` and `own` are meaningful from the broker only.
+    Frame {
+        /// The frame.
+        frame: CanAnyFrame,
+        /// End of frame on the wire.
+        timestamp: u64,
+        /// Echo of the receiver's own frame.
+        own: bool,
+    },
+    /// New filters.
+    SetFilters(Vec<CanFilter>),
+    /// New error mask.
+    SetErrorMask(u32),
+    /// Receive own messages on/off.
+    SetRecvOwn(bool),
+    /// Virtual clock, ns.
+    SetTime(u64),
+    /// Statistics, please.
+    StatsRequest,
+    /// Statistics.
+    StatsReply(Stats),
+    /// A participant's label.
+    Hello(String),
+    /// Join accepted.
+    Welcome(Welcome),
+    /// A refusal, with the reason.
+    Error(String),
+}
+
+/// Why bytes are not a message.
+#[derive(Debug, Error, Clone, PartialEq, Eq)]
+pub enum MessageError {
+    /// Shorter than the header.
+    #[error("message of {0} bytes is shorter than the 16-byte header")]
+    Short(usize),
+    /// Longer than any valid message (it was truncated on receipt).
+    #[error("message of {0} bytes is longer than any valid message ({MAX_MESSAGE} bytes)")]
+    Long(usize),
+    /// Wrong first byte.
+    #[error("bad magic byte {0:#04x} (expected 0xcb): not a virtual-bus message")]
+    Magic(u8),
+    /// Unknown kind.
+    #[error("unknown message kind {0}")]
+    Kind(u8),
+    /// The body has the wrong size for the kind.
+    #[error("{kind:?} message with a {len}-byte body")]
+    Body {
+        /// The kind.
+        kind: Kind,
+        /// Body length.
+        len: usize,
+    },
+    /// The frame in a Frame message is invalid.
+    #[error("invalid frame: {0}")]
+    Frame(#[from] RawFrameError),
+    /// Text that is not UTF-8.
+    #[error("text is not UTF-8")]
+    Text,
+}
+
+fn header(out: &mut Vec<u8>, kind: Kind, flags: u8, aux: u32, ts: u64) {
+    out.clear();
+    out.push(MAGIC);
+    out.push(kind as u8);
+    out.push(flags);
+    out.push(0);
+    out.extend_from_slice(&aux.to_le_bytes());
+    out.extend_from_slice(&ts.to_le_bytes());
+}
+
+/// Encodes a message into `out` (cleared first).
+pub fn encode(msg: &Message, out: &mut Vec<u8>) {
+    match msg {
+        Message::Frame {
+            frame,
+            timestamp,
+            own,
+        } => {
+            header(out, Kind::Frame, u8::from(*own), 0, *timestamp);
+            let mut raw = [0u8; CANFD_MTU];
+            let n = frame::to_raw_bytes(frame, &mut raw);
+            out.extend_from_slice(&raw[..n]);
+        }
+        Message::SetFilters(fs) => {
+            header(out, Kind::SetFilters, 0, fs.len() as u32, 0);
+            for f in fs {
+                out.extend_from_slice(&f.id.to_le_bytes());
+                out.extend_from_slice(&f.mask.to_le_bytes());
+            }
+        }
+        Message::SetErrorMask(m) => header(out, Kind::SetErrorMask, 0, *m, 0),
+        Message::SetRecvOwn(on) => header(out, Kind::SetRecvOwn, 0, u32::from(*on), 0),
+        Message::SetTime(t) => header(out, Kind::SetTime, 0, 0, *t),
+        Message::StatsRequest => header(out, Kind::StatsRequest, 0, 0, 0),
+        Message::StatsReply(s) => {
+            header(out, Kind::StatsReply, 0, 0, s.now_ns);
+            for v in [s.frames, s.bits, s.busy_ns, s.first_ns, s.dropped] {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        Message::Hello(label) => {
+            header(out, Kind::Hello, 0, 0, 0);
+            let b = label.as_bytes();
+            out.extend_from_slice(&b[..b.len().min(MAX_MESSAGE - HEADER)]);
+        }
+        Message::Welcome(w) => {
+            header(
+                out,
+                Kind::Welcome,
+                u8::from(w.virtual_time),
+                w.participant,
+                w.now_ns,
+            );
+            out.extend_from_slice(&w.bitrate.to_le_bytes());
+            out.extend_from_slice(&w.data_bitrate.to_le_bytes());
+        }
+        Message::Error(text) => {
+            header(out, Kind::Error, 0, 0, 0);
+            let b = text.as_bytes();
+            out.extend_from_slice(&b[..b.len().min(MAX_MESSAGE - HEADER)]);
+        }
+    }
+}
+
+fn u64_at(b: &[u8], at: usize) -> u64 {
+    u64::from_le_bytes(b[at..at + 8].try_into().expect("8 bytes"))
+}
+
+fn u32_at(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes(b[at..at + 4].try_into().expect("4 bytes"))
+}
+
+/// Decodes and validates one message.
+pub fn decode(bytes: &[u8]) -> Result<Message, MessageError> {
+    if bytes.len() < HEADER {
+        return Err(MessageError::Short(bytes.len()));
+    }
+    if bytes.len() > MAX_MESSAGE {
+        return Err(MessageError::Long(bytes.len()));
+    }
+    if bytes[0] != MAGIC {
+        return Err(MessageError::Magic(bytes[0]));
+    }
+    let kind = Kind::from_u8(bytes[1]).ok_or(MessageError::Kind(bytes[1]))?;
+    let flags = bytes[2];
+    let aux = u32_at(bytes, 4);
+    let ts = u64_at(bytes, 8);
+    let body = &bytes[HEADER..];
+    let need = |ok: bool| {
+        if ok {
+            Ok(())
+        } else {
+            Err(MessageError::Body {
+                kind,
+                len: body.len(),
+            })
+        }
+    };
+    Ok(match kind {
+        Kind::Frame => {
+            need(body.len() == frame::CAN_MTU || body.len() == CANFD_MTU)?;
+            Message::Frame {
+                frame: frame::from_raw_bytes(body)?,
+                timestamp: ts,
+                own: flags & 1 != 0,
+            }
+        }
+        Kind::SetFilters => {
+            let n = aux as usize;
+            need(n <= MAX_FILTERS && body.len() == 8 * n)?;
+            let fs = (0..n).map(|i| CanFilter {
+                id: u32_at(body, 8 * i),
+                mask: u32_at(body, 8 * i + 4),
+            });
+            Message::SetFilters(fs.collect())
+        }
+        Kind::SetErrorMask => {
+            need(body.is_empty())?;
+            Message::SetErrorMask(aux)
+        }
+        Kind::SetRecvOwn => {
+            need(body.is_empty() && aux <= 1)?;
+            Message::SetRecvOwn(aux == 1)
+        }
+        Kind::SetTime => {
+            need(body.is_empty())?;
+            Message::SetTime(ts)
+        }
+        Kind::StatsRequest => {
+            need(body.is_empty())?;
+            Message::StatsRequest
+        }
+        Kind::StatsReply => {
+            need(body.len() == 40)?;
+            Message::StatsReply(Stats {
+                frames: u64_at(body, 0),
+                bits: u64_at(body, 8),
+                busy_ns: u64_at(body, 16),
+                first_ns: u64_at(body, 24),
+                dropped: u64_at(body, 32),
+                now_ns: ts,
+            })
+        }
+        Kind::Hello => {
+            Message::Hello(String::from_utf8(body.to_vec()).map_err(|_| MessageError::Text)?)
+        }
+        Kind::Welcome => {
+            need(body.len() == 8)?;
+            Message::Welcome(Welcome {
+                participant: aux,
+                now_ns: ts,
+                virtual_time: flags & 1 != 0,
+                bitrate: u32_at(body, 0),
+                data_bitrate: u32_at(body, 4),
+            })
+        }
+        Kind::Error => Message::Error(String::from_utf8_lossy(body).into_owned()),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_kind_roundtrips() {
+        let frame = frame::build(0x123, &[1, 2, 3], false, 0).unwrap();
+        let fd = frame::build(0x1ABC_DEF0 | frame::EFF_FLAG, &[7; 48], true, 1).unwrap();
+        let msgs = vec![
+            Message::Frame {
+                frame,
+                timestamp: 42,
+                own: true,
+            },
+            Message::Frame {
+                frame: fd,
+                timestamp: u64::MAX,
+                own: false,
+            },
+            Message::SetFilters(vec![
+                CanFilter::new(0x100, 0x700),
+                CanFilter::new_inverted(1, 2),
+            ]),
+            Message::SetErrorMask(0x40),
+            Message::SetRecvOwn(true),
+            Message::SetTime(2_000_000),
+            Message::StatsRequest,
+            Message::StatsReply(Stats {
+                frames: 1,
+                bits: 2,
+                busy_ns: 3,
+                first_ns: 4,
+                now_ns: 5,
+                dropped: 6,
+            }),
+            Message::Hello("pid 12 bench-controller".into()),
+            Message::Welcome(Welcome {
+                participant: 3,
+                now_ns: 9,
+                virtual_time: true,
+                bitrate: 1,
+                data_bitrate: 2,
+            }),
+            Message::Error("no".into()),
+        ];
+        let mut buf = Vec::new();
+        for m in msgs {
+            encode(&m, &mut buf);
+            assert_eq!(decode(&buf).unwrap(), m);
+        }
+    }
+
+    #[test]
+    fn garbage_is_named() {
+        assert_eq!(decode(b"hello"), Err(MessageError::Short(5)));
+        assert_eq!(decode(&[0u8; 32]), Err(MessageError::Magic(0)));
+        let mut b = vec![MAGIC, 99];
+        b.resize(16, 0);
+        assert_eq!(decode(&b), Err(MessageError::Kind(99)));
+        let mut b = vec![MAGIC, 1];
+        b.resize(16 + 5, 0);
+        assert!(matches!(
+            decode(&b),
+            Err(MessageError::Body {
+                kind: Kind::Frame,
+                len: 5
+            })
+        ));
+        let mut b = vec![MAGIC, 1];
+        b.resize(16 + 16, 0);
+        b[16 + 4] = 12; // classical frame claiming 12 bytes
+        assert!(matches!(
+            decode(&b),
+            Err(MessageError::Frame(RawFrameError::ClassicLength(12)))
+        ));
+    }
+}

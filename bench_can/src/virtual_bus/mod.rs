@@ -1,0 +1,107 @@
+//! The user-space virtual CAN bus: a real multi-process bus for kernels without CAN.
+//!
+//! Most machines that build and test this project (containers, CI runners, WSL) have no
+//! `vcan` module, yet the controller under test is a separate process that must join the
+//! same bus as the plant. This bus serves there:
+//!
+//! * A **broker** ([`Host`]) owns a `SOCK_SEQPACKET` Unix socket at
+//!   `<dir>/<name>.sock`, where `<dir>` is private to the user (mode 0700, see
+//!   [`socket_dir`]). Any number of processes join it as [`Client`]s. A stale socket
+//!   left by a dead broker is detected (nobody answers) and replaced.
+//! * Frames travel in SocketCAN's `can_frame`/`canfd_frame` byte layout
+//!   ([`message`]), and are delivered to every *other* participant in the order the
+//!   wire carries them, with SocketCAN semantics: per-participant filters applied in the
+//!   broker, receive-own-messages off by default, error frames only on request.
+//! * The broker **models the wire** ([`crate::wire_model`]): bit rate (default 1 Mbit/s),
+//!   each frame's exact length with stuff bits, arbitration by id among frames pending
+//!   at the same time, per-frame wire time, bus load. Receive timestamps are the modelled
+//!   end of frame.
+//! * **Virtual time**: once a participant (the lockstep runner) sets the clock, the bus
+//!   stamps frames from that clock instead of the wall clock, so a lockstep run's log
+//!   is the same bit for bit every time.
+//!
+//! The broker can be embedded ([`Host`], driven by the thread that owns it — the harness
+//! hosts the bus itself and so reaches the controller in one socket hop — or
+//! [`BrokerThread`], on a thread of its own) or run standalone (`hil bus serve NAME`).
+//! A participant that stops reading does not stall the others: the broker keeps a
+//! bounded backlog per participant and counts what it had to drop.
+
+mod broker;
+mod client;
+pub mod message;
+mod seqpacket;
+
+use std::os::unix::fs::{MetadataExt, PermissionsExt};
+use std::path::PathBuf;
+
+pub use broker::{BrokerEvent, BrokerThread, EventKind, Host, HostConfig};
+pub use client::Client;
+pub use message::Stats;
+
+use crate::error::OpenError;
+
+/// Environment variable that overrides the socket directory.
+pub const DIR_ENV: &str = "HIL_VBUS_DIR";
+
+/// The directory holding the bus sockets: `$HIL_VBUS_DIR`, else
+/// `$XDG_RUNTIME_DIR/hil-vbus`, else `/tmp/hil-vbus-<uid>`. It is created with mode
+/// 0700 and refused if another user owns it or others may write to it: whoever can
+/// create sockets there could impersonate the plant.
+pub fn socket_dir() -> Result<PathBuf, OpenError> {
+    // SAFETY: geteuid has no failure mode.
+    let uid = unsafe { libc::geteuid() };
+    let dir = if let Some(d) = std::env::var_os(DIR_ENV) {
+        PathBuf::from(d)
+    } else if let Some(x) = std::env::var_os("XDG_RUNTIME_DIR") {
+        PathBuf::from(x).join("hil-vbus")
+    } else {
+        std::env::temp_dir().join(format!("hil-vbus-{uid}"))
+    };
+    let bad = |what: String| OpenError::BadDirectory {
+        path: dir.clone(),
+        what,
+    };
+    std::fs::create_dir_all(&dir).map_err(|e| bad(format!("cannot create: {e}")))?;
+    let meta = std::fs::metadata(&dir).map_err(|e| bad(e.to_string()))?;
+    if !meta.is_dir() {
+        return Err(bad("is not a directory".into()));
+    }
+    if meta.uid() != uid {
+        return Err(bad(format!(
+            "owned by uid {}, not by us (uid {uid})",
+            meta.uid()
+        )));
+    }
+    if meta.mode() & 0o077 != 0 {
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700))
+            .map_err(|e| bad(format!("cannot make it private (chmod 700): {e}")))?;
+    }
+    Ok(dir)
+}
+
+/// The socket of bus `name`.
+pub fn socket_path(name: &str) -> Result<PathBuf, OpenError> {
+    let path = socket_dir()?.join(format!("{name}.sock"));
+    // sun_path holds 108 bytes including the NUL.
+    if path.as_os_str().len() > 107 {
+        return Err(OpenError::BadDirectory {
+            path: path.clone(),
+            what: format!(
+                "socket path is {} bytes; Unix sockets allow 107: set {DIR_ENV} shorter",
+                path.as_os_str().len()
+            ),
+        });
+    }
+    Ok(path)
+}
+
+/// A bus name nobody else uses: `<prefix>-<pid>-<counter>`.
+pub fn fresh_name(prefix: &str) -> String {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static COUNTER: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "{prefix}-{}-{}",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed)
+    )
+}

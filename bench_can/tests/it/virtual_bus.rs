@@ -1,0 +1,356 @@
+//! The virtual bus between real processes: order, filters, isolation, failures.
+
+use std::os::fd::AsRawFd;
+use std::time::{Duration, Instant};
+
+use bench_can::virtual_bus::{Client, Host, HostConfig, fresh_name, message, socket_path};
+use bench_can::{CanAnyFrame, CanBus, CanFilter, OpenError, frame};
+
+use crate::common::{served_bus, spawn_tool};
+
+fn data_frame(id: u32, data: &[u8]) -> CanAnyFrame {
+    frame::build(id, data, false, 0).unwrap()
+}
+
+/// The bench sends about 8 frames per 2 ms tick (4 kframe/s); ten times that, from one
+/// process to two others, for two seconds, keeps every frame in order.
+#[test]
+fn count_and_order_kept_at_ten_times_bench_traffic() {
+    let (broker, name) = served_bus("order");
+    let bus = format!("virtual:{name}");
+    let n = 80_000u64;
+    let rx1 = spawn_tool(&["count", &bus, &n.to_string(), "30"]);
+    let rx2 = spawn_tool(&["count", &bus, &n.to_string(), "30"]);
+    let tx = spawn_tool(&["gen", &bus, &n.to_string(), "40000"]);
+    let (st, _) = tx.finish(Duration::from_secs(30));
+    assert!(st.success());
+    for rx in [rx1, rx2] {
+        let (st, out) = rx.finish(Duration::from_secs(30));
+        assert_eq!(out.trim(), format!("count {n} order ok"));
+        assert!(st.success());
+    }
+    let host = broker.stop().unwrap();
+    assert_eq!(host.stats().frames, n);
+    assert_eq!(host.stats().dropped, 0);
+}
+
+#[test]
+fn filters_apply_per_participant_across_processes() {
+    let (_broker, name) = served_bus("filter");
+    let bus = format!("virtual:{name}");
+    // 0x100 only; everything but 0x100..0x10F; and all.
+    let exact = spawn_tool(&["count", &bus, "50", "10", "100:7FF"]);
+    let inverted = spawn_tool(&["count", &bus, "50", "10", "~100:7F0"]);
+    let mut sender = Client::connect(&name).unwrap();
+    for seq in 0u64..50 {
+        sender.send(&data_frame(0x100, &seq.to_le_bytes())).unwrap();
+        sender.send(&data_frame(0x105, &[0xEE; 8])).unwrap();
+        sender.send(&data_frame(0x200, &seq.to_le_bytes())).unwrap();
+    }
+    let (st, out) = exact.finish(Duration::from_secs(10));
+    assert!(st.success(), "{out}");
+    assert_eq!(
+        out.trim(),
+        "count 50 order ok",
+        "only 0x100 frames, each seq once"
+    );
+    let (st, out) = inverted.finish(Duration::from_secs(10));
+    assert!(st.success(), "{out}");
+    assert_eq!(out.trim(), "count 50 order ok", "only 0x200 frames");
+}
+
+#[test]
+fn filters_and_own_messages_in_process() {
+    let (_broker, name) = served_bus("own");
+    let mut a = Client::connect(&name).unwrap();
+    let mut b = Client::connect(&name).unwrap();
+    b.set_filters(&[CanFilter::extended(0x1234_5678)]).unwrap();
+    a.set_recv_own(true).unwrap();
+    a.send(&data_frame(0x123, &[1])).unwrap();
+    a.send(&data_frame(0x1234_5678 | frame::EFF_FLAG, &[2]))
+        .unwrap();
+    let own = a.recv_timeout(Duration::from_secs(2)).unwrap().unwrap();
+    assert!(own.own && own.id() == 0x123);
+    let got = b.recv_timeout(Duration::from_secs(2)).unwrap().unwrap();
+    assert_eq!(got.id(), 0x1234_5678);
+    assert!(!got.own);
+    assert!(b.recv_timeout(Duration::from_millis(50)).unwrap().is_none());
+    // An empty filter list receives nothing.
+    b.set_filters(&[]).unwrap();
+    a.send(&data_frame(0x1234_5678 | frame::EFF_FLAG, &[3]))
+        .unwrap();
+    assert!(b.recv_timeout(Duration::from_millis(50)).unwrap().is_none());
+}
+
+#[test]
+fn two_buses_with_different_names_are_isolated() {
+    let (_b1, n1) = served_bus("iso");
+    let (_b2, n2) = served_bus("iso");
+    let mut a1 = Client::connect(&n1).unwrap();
+    let mut r1 = Client::connect(&n1).unwrap();
+    let mut r2 = Client::connect(&n2).unwrap();
+    a1.send(&data_frame(0x10, &[1])).unwrap();
+    assert!(r1.recv_timeout(Duration::from_secs(2)).unwrap().is_some());
+    assert!(
+        r2.recv_timeout(Duration::from_millis(100))
+            .unwrap()
+            .is_none()
+    );
+}
+
+/// A receiver killed mid-run, and one that never reads, do not stall the others.
+#[test]
+fn killed_or_stuck_participant_does_not_stall_the_others() {
+    let (broker, name) = served_bus("kill");
+    let bus = format!("virtual:{name}");
+    let n = 20_000u64;
+    let stuck = spawn_tool(&["idle", &bus]);
+    let victim = spawn_tool(&["count", &bus, &n.to_string(), "30"]);
+    let survivor = spawn_tool(&["count", &bus, &n.to_string(), "30"]);
+    let tx = spawn_tool(&["gen", &bus, &n.to_string(), "20000"]);
+    std::thread::sleep(Duration::from_millis(200));
+    victim.kill();
+    let (st, _) = tx.finish(Duration::from_secs(30));
+    assert!(st.success());
+    let (st, out) = survivor.finish(Duration::from_secs(30));
+    stuck.kill();
+    let mut host = broker.stop().unwrap();
+    assert_eq!(
+        host.stats().frames,
+        n,
+        "every frame of the sender went on the wire"
+    );
+    assert_eq!(out.trim(), format!("count {n} order ok"));
+    assert!(st.success());
+    let events = host.take_events();
+    assert!(
+        events
+            .iter()
+            .any(|e| e.kind == bench_can::virtual_bus::EventKind::Left),
+        "the killed participant is recorded as gone: {events:?}"
+    );
+}
+
+#[test]
+fn client_of_a_dead_broker_gets_an_error_not_a_hang() {
+    let (broker, name) = served_bus("gone");
+    let mut c = Client::connect(&name).unwrap();
+    drop(broker);
+    let t0 = Instant::now();
+    let r = c.recv(None);
+    assert!(
+        matches!(r, Err(bench_can::BusError::Disconnected { .. })),
+        "{r:?}"
+    );
+    assert!(t0.elapsed() < Duration::from_secs(5));
+    let e = c.send(&data_frame(1, &[])).unwrap_err();
+    assert!(
+        e.to_string().contains("disconnected") || e.to_string().contains("broker"),
+        "{e}"
+    );
+    // And nobody serves it any more.
+    let e = Client::connect(&name).unwrap_err();
+    assert!(matches!(e, OpenError::NoSuchVirtualBus { .. }), "{e}");
+    assert!(e.to_string().contains("hil bus serve"), "{e}");
+}
+
+#[test]
+fn stale_socket_of_a_dead_broker_is_replaced() {
+    let name = fresh_name("stale");
+    let path = socket_path(&name).unwrap();
+    // A broker in a child process that dies without cleaning up (SIGKILL).
+    let mut child = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "exec {} serve-forever {name}",
+            env!("CARGO_BIN_EXE_vbus-tool")
+        ))
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !path.exists() {
+        assert!(Instant::now() < deadline, "child broker never bound");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(path.exists(), "SIGKILL leaves the socket behind");
+    let e = Client::connect(&name).unwrap_err();
+    assert!(matches!(e, OpenError::NoSuchVirtualBus { .. }), "{e}");
+    let host = Host::bind(&name, HostConfig::default()).expect("stale socket replaced");
+    let e = Host::bind(&name, HostConfig::default())
+        .err()
+        .expect("second broker refused");
+    assert!(matches!(e, OpenError::AlreadyServed { .. }), "{e}");
+    drop(host);
+    assert!(!path.exists(), "a broker removes its socket when it stops");
+}
+
+#[test]
+fn garbage_on_the_socket_is_refused_with_a_reason_and_the_bus_goes_on() {
+    let (_broker, name) = served_bus("junk");
+    let mut good = Client::connect(&name).unwrap();
+    let mut other = Client::connect(&name).unwrap();
+    let raw = socket2::Socket::new(socket2::Domain::UNIX, socket2::Type::SEQPACKET, None).unwrap();
+    raw.connect(&socket2::SockAddr::unix(socket_path(&name).unwrap()).unwrap())
+        .unwrap();
+    for junk in [
+        &b"GET / HTTP/1.1\r\n\r\n"[..],
+        &[0xCB, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 2][..],
+        &[0u8; 3][..],
+    ] {
+        raw.send(junk).unwrap();
+        let mut buf = [0u8; 1024];
+        let mut pfd = libc::pollfd {
+            fd: raw.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd.
+        assert_eq!(
+            unsafe { libc::poll(&mut pfd, 1, 5000) },
+            1,
+            "broker answers garbage"
+        );
+        // SAFETY: valid buffer.
+        let n = unsafe { libc::recv(raw.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len(), 0) };
+        match message::decode(&buf[..n as usize]).unwrap() {
+            message::Message::Error(text) => assert!(text.contains("malformed"), "{text}"),
+            m => panic!("expected an error reply, got {m:?}"),
+        }
+    }
+    good.send(&data_frame(0x42, &[1, 2, 3])).unwrap();
+    let rx = other.recv_timeout(Duration::from_secs(2)).unwrap().unwrap();
+    assert_eq!(frame::payload(&rx.frame), &[1, 2, 3]);
+}
+
+#[test]
+fn virtual_time_stamps_are_reproducible_and_model_the_wire() {
+    let run = || {
+        let name = fresh_name("vt");
+        let mut host = Host::bind(
+            &name,
+            HostConfig {
+                virtual_time: true,
+                ..HostConfig::default()
+            },
+        )
+        .unwrap();
+        let mut c = Client::connect(&name).unwrap();
+        assert!(host.wait_for_participants(1, Duration::from_secs(5)));
+        let mut stamps = Vec::new();
+        for tick in 0..50u64 {
+            host.set_virtual_time(tick * 2_000_000);
+            host.send(&data_frame(0x010, &tick.to_le_bytes())).unwrap();
+            host.send(&data_frame(0x011, &[0xFF; 8])).unwrap();
+            for _ in 0..2 {
+                stamps.push(
+                    c.recv_timeout(Duration::from_secs(2))
+                        .unwrap()
+                        .unwrap()
+                        .timestamp
+                        .0,
+                );
+            }
+            c.send(&data_frame(0x020, &[tick as u8])).unwrap();
+            stamps.push(
+                host.recv_timeout(Duration::from_secs(2))
+                    .unwrap()
+                    .unwrap()
+                    .timestamp
+                    .0,
+            );
+        }
+        (stamps, host.stats())
+    };
+    let (a, sa) = run();
+    let (b, sb) = run();
+    assert_eq!(a, b, "same traffic, same virtual timestamps");
+    assert_eq!(
+        (sa.frames, sa.bits, sa.busy_ns),
+        (sb.frames, sb.bits, sb.busy_ns)
+    );
+    // Second frame of a tick ends one frame time after the first: back to back.
+    let second = frame::build(0x011, &[0xFF; 8], false, 0).unwrap();
+    let d = bench_can::wire_model::frame_bits(&second).duration_ns(&Default::default());
+    assert_eq!(a[1] - a[0], d);
+    assert!(
+        a[0] > 0 && a[0] < 200_000,
+        "first frame ends within its wire time: {}",
+        a[0]
+    );
+    // Three frames per 2 ms at ~120 us each is roughly 18 % load.
+    let load = sa.load_percent();
+    assert!((10.0..25.0).contains(&load), "bus load {load}");
+}
+
+#[test]
+fn frames_pending_together_go_out_by_arbitration() {
+    let name = fresh_name("arb");
+    let mut host = Host::bind(
+        &name,
+        HostConfig {
+            virtual_time: true,
+            ..HostConfig::default()
+        },
+    )
+    .unwrap();
+    let mut hi = Client::connect(&name).unwrap();
+    let mut lo = Client::connect(&name).unwrap();
+    assert!(host.wait_for_participants(2, Duration::from_secs(5)));
+    // Both are in the broker's sockets before it next looks: one round, two senders.
+    lo.send(&data_frame(0x300, &[3])).unwrap();
+    lo.send(&data_frame(0x301, &[4])).unwrap();
+    hi.send(&data_frame(0x050, &[1])).unwrap();
+    let mut ids = Vec::new();
+    while ids.len() < 3 {
+        ids.push(
+            host.recv_timeout(Duration::from_secs(2))
+                .unwrap()
+                .unwrap()
+                .id(),
+        );
+    }
+    assert_eq!(
+        ids,
+        vec![0x050, 0x300, 0x301],
+        "lowest id first, each sender in its own order"
+    );
+}
+
+#[test]
+fn unknown_bus_and_bad_names_are_clear_errors() {
+    let e = bench_can::open("virtual:does-not-exist-xyz").err().unwrap();
+    assert!(
+        e.to_string()
+            .contains("no virtual bus named 'does-not-exist-xyz'"),
+        "{e}"
+    );
+    let e = bench_can::open("virtual:").err().unwrap();
+    assert!(e.to_string().contains("missing bus name"), "{e}");
+}
+
+/// A sender that exits with unread data in its own queue (here: the broker's Welcome)
+/// makes the kernel report ECONNRESET to the broker *before* the sender's last records.
+/// The broker used to take that for the end and lose those frames.
+#[test]
+fn regression_sender_exiting_with_unread_data_keeps_its_last_frames() {
+    let name = fresh_name("reset");
+    let mut host = Host::bind(&name, HostConfig::default()).unwrap();
+    let mut tx = Client::connect(&name).unwrap();
+    assert!(host.wait_for_participants(1, Duration::from_secs(5)));
+    // Serve until the Hello is answered: the Welcome now waits, unread, in tx's queue.
+    host.serve_until(Some(Instant::now() + Duration::from_millis(50)))
+        .unwrap();
+    for seq in 0u64..100 {
+        tx.send(&data_frame(0x100, &seq.to_le_bytes())).unwrap();
+    }
+    drop(tx);
+    let mut seqs = Vec::new();
+    while let Some(rx) = host.recv_timeout(Duration::from_millis(500)).unwrap() {
+        seqs.push(u64::from_le_bytes(
+            frame::payload(&rx.frame).try_into().unwrap(),
+        ));
+    }
+    assert_eq!(seqs, (0..100).collect::<Vec<_>>());
+}

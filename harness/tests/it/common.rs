@@ -1,0 +1,161 @@
+//! Running the real `hil` binary: spawn, watch stderr, signal, collect.
+
+use std::io::{BufRead, BufReader, Read};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// The `hil` binary built with this package.
+pub fn hil() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_hil"))
+}
+
+/// A finished `hil`.
+#[derive(Debug)]
+pub struct Done {
+    /// Exit code (`None`: killed by a signal).
+    pub code: Option<i32>,
+    /// Its stdout.
+    pub stdout: String,
+    /// Its stderr.
+    pub stderr: String,
+}
+
+/// Runs `hil ARGS` to completion (at most 30 s).
+pub fn run(args: &[&str]) -> Done {
+    Running::spawn(args).finish(Duration::from_secs(30))
+}
+
+/// A `hil` process still running, its stderr read line by line as it comes.
+pub struct Running {
+    child: Child,
+    lines: Receiver<String>,
+    stderr: Vec<String>,
+    stdout: Option<JoinHandle<String>>,
+}
+
+impl Running {
+    /// Starts `hil ARGS`.
+    pub fn spawn(args: &[&str]) -> Running {
+        let mut child = hil()
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("hil starts");
+        let mut out = child.stdout.take().expect("stdout");
+        let stdout = std::thread::spawn(move || {
+            let mut s = String::new();
+            let _ = out.read_to_string(&mut s);
+            s
+        });
+        let err = BufReader::new(child.stderr.take().expect("stderr"));
+        let (tx, lines) = channel();
+        std::thread::spawn(move || {
+            for line in err.lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Running {
+            child,
+            lines,
+            stderr: Vec::new(),
+            stdout: Some(stdout),
+        }
+    }
+
+    /// Waits for a stderr line containing `needle` and returns it.
+    pub fn wait_stderr(&mut self, needle: &str, timeout: Duration) -> String {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) => {
+                    self.stderr.push(line.clone());
+                    if line.contains(needle) {
+                        return line;
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => {
+                    let status = self.child.try_wait().ok().flatten();
+                    panic!(
+                        "no stderr line with {needle:?} within {timeout:?} (exit: {status:?}); stderr so far:\n{}",
+                        self.stderr.join("\n")
+                    );
+                }
+            }
+        }
+    }
+
+    /// Sends a signal (SIGTERM, SIGINT) to this process only.
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid.
+        let rc = unsafe { libc::kill(self.child.id() as libc::pid_t, sig) };
+        assert_eq!(rc, 0, "kill({}, {sig})", self.child.id());
+    }
+
+    /// Waits for the exit (killing it and failing the test after `timeout`).
+    pub fn finish(mut self, timeout: Duration) -> Done {
+        let deadline = Instant::now() + timeout;
+        let status: ExitStatus = loop {
+            if let Some(s) = self.child.try_wait().expect("try_wait") {
+                break s;
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+                panic!(
+                    "hil overran {timeout:?}; stderr:\n{}",
+                    self.stderr.join("\n")
+                );
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        let stdout = self
+            .stdout
+            .take()
+            .expect("stdout thread")
+            .join()
+            .expect("stdout read");
+        // The stderr thread ends at EOF, which follows the exit.
+        while let Ok(line) = self.lines.recv_timeout(Duration::from_secs(5)) {
+            self.stderr.push(line);
+        }
+        Done {
+            code: status.code(),
+            stdout,
+            stderr: self.stderr.join("\n"),
+        }
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// `hil bus serve NAME ARGS`, once it is serving.
+pub fn serve(name: &str, extra: &[&str]) -> Running {
+    let mut args = vec!["bus", "serve", name];
+    args.extend_from_slice(extra);
+    let mut p = Running::spawn(&args);
+    p.wait_stderr("serving virtual:", Duration::from_secs(20));
+    p
+}
+
+/// `hil bus dump ARGS`, once it has joined its bus.
+pub fn dump(args: &[&str]) -> Running {
+    let mut all = vec!["bus", "dump"];
+    all.extend_from_slice(args);
+    let mut p = Running::spawn(&all);
+    p.wait_stderr("listening on", Duration::from_secs(20));
+    p
+}
