@@ -20,10 +20,7 @@ use bench_can::virtual_bus::{Host, HostConfig, fresh_name};
 use bench_can::{CanBus, frame};
 
 fn tool() -> Command {
-    // Benches are built in the same profile directory as the binaries.
-    let exe = std::env::current_exe().expect("exe");
-    let dir = exe.parent().and_then(|p| p.parent()).expect("target dir");
-    Command::new(dir.join("vbus-tool"))
+    Command::new(env!("CARGO_BIN_EXE_vbus-tool"))
 }
 
 fn wait_ready(child: &mut std::process::Child) {
@@ -53,6 +50,10 @@ fn main() {
         .spawn()
         .expect("vbus-tool echo");
     wait_ready(&mut echo);
+    assert!(
+        host.wait_for_participants(1, Duration::from_secs(5)),
+        "echo joins"
+    );
     let f = frame::build(0x100, &[0xA5; 8], false, 0).unwrap();
     let n = 20_000;
     let mut rtt = Vec::with_capacity(n);

@@ -108,6 +108,15 @@ pub fn build(
     fd: bool,
     fd_flags: u8,
 ) -> Result<CanAnyFrame, RawFrameError> {
+    if !fd && id_word & ERR_FLAG != 0 {
+        // Error frames carry an error class, not an identifier.
+        if data.len() > 8 {
+            return Err(RawFrameError::ClassicLength(data.len() as u8));
+        }
+        let f = CanErrorFrame::new_error(id_word & EFF_MASK, data)
+            .map_err(|_| RawFrameError::BadId(id_word))?;
+        return Ok(CanAnyFrame::Error(f));
+    }
     let extended = id_word & EFF_FLAG != 0;
     let id = if extended {
         id_word & EFF_MASK
@@ -146,11 +155,6 @@ pub fn build(
     }
     if data.len() > 8 {
         return Err(RawFrameError::ClassicLength(data.len() as u8));
-    }
-    if id_word & ERR_FLAG != 0 {
-        let f = CanErrorFrame::new_error(id_word & EFF_MASK, data)
-            .map_err(|_| RawFrameError::BadId(id_word))?;
-        return Ok(CanAnyFrame::Error(f));
     }
     if id_word & RTR_FLAG != 0 {
         let f = CanRemoteFrame::new_remote(hal_id, data.len())

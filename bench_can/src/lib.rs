@@ -13,7 +13,11 @@
 //!   (containers, WSL, CI machines), with a wire model (bit stuffing, arbitration,
 //!   bus load) and virtual time for reproducible lockstep runs.
 //! * [`dbc`] and [`protocol`] — the bench protocol, defined by `fixtures/bench.dbc`
-//!   and encoded/decoded through the parsed DBC.
+//!   and encoded/decoded through the parsed DBC, with alive counters and CRC-8.
+//! * [`log`] — candump logs (`(sec.usec) iface id#data`), read and written, so runs open
+//!   in canplayer, python-can and cantools.
+//! * [`faults`] — bus faults as decorators on any bus (drop, delay, duplicate, reorder,
+//!   corrupt, freeze, silence, flood, bus-off), scheduled by time window, seeded.
 //!
 //! Frames are the `socketcan` crate's types, re-exported here so that users need not
 //! depend on it directly.

@@ -43,3 +43,32 @@ pub fn poll_until(fds: &mut [libc::pollfd], deadline: Option<Instant>) -> io::Re
 pub fn passed(deadline: Option<Instant>) -> bool {
     deadline.is_some_and(|d| Instant::now() >= d)
 }
+
+/// How long a waiting participant polls without blocking before it sleeps in `ppoll`.
+///
+/// Waking a process that sleeps in `ppoll` costs tens of microseconds on a loaded or
+/// virtualised machine, which would dominate a lockstep tick whose answer comes back
+/// within microseconds. A short spin catches that answer without a wake-up; past it,
+/// the participant blocks as usual, so an idle bus costs no CPU. Set by
+/// `HIL_VBUS_SPIN_US` (0 disables; default 50).
+pub fn spin_window() -> std::time::Duration {
+    use std::sync::OnceLock;
+    static SPIN: OnceLock<std::time::Duration> = OnceLock::new();
+    *SPIN.get_or_init(|| {
+        let us = std::env::var("HIL_VBUS_SPIN_US")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(50u64);
+        std::time::Duration::from_micros(us)
+    })
+}
+
+/// The end of the spin phase of a wait that started now: the spin window, but never
+/// past the caller's own deadline.
+pub fn spin_until(deadline: Option<Instant>) -> Instant {
+    let end = Instant::now() + spin_window();
+    match deadline {
+        Some(d) if d < end => d,
+        _ => end,
+    }
+}

@@ -395,6 +395,15 @@ impl Host {
             }
         };
         match msg {
+            Message::Frame {
+                frame: CanAnyFrame::Error(_),
+                ..
+            } => {
+                let what =
+                    format!("participant {id} sent an error frame; error frames cannot be sent");
+                self.event(id, EventKind::Malformed, what.clone());
+                self.reply(i, &Message::Error(what));
+            }
             Message::Frame { frame, .. } => self.participants[i].pending.push_back(frame),
             Message::SetFilters(fs) => self.participants[i].filters.filters = fs,
             Message::SetErrorMask(m) => self.participants[i].filters.error_mask = m,
@@ -572,28 +581,32 @@ impl Drop for Host {
 
 impl CanBus for Host {
     fn send(&mut self, frame: &CanAnyFrame) -> Result<(), BusError> {
+        super::client::refuse_error_frame(&self.spec, frame)?;
         self.transmit(frame, Sender::Local);
         Ok(())
     }
 
     fn recv(&mut self, deadline: Option<Instant>) -> Result<Option<Received>, BusError> {
+        let spin_end = sys::spin_until(deadline);
         loop {
             if let Some(r) = self.inbox.pop_front() {
                 return Ok(Some(r));
             }
-            if sys::passed(deadline) {
-                // One last look at what is already waiting.
-                self.service(Some(Instant::now()))
-                    .map_err(|e| BusError::Io {
-                        bus: self.spec.clone(),
-                        source: e,
-                    })?;
-                return Ok(self.inbox.pop_front());
-            }
-            self.service(deadline).map_err(|e| BusError::Io {
+            let now = Instant::now();
+            // Spin (non-blocking rounds) first, then block until the deadline; one last
+            // non-blocking round once it has passed picks up what is already waiting.
+            let wait = if sys::passed(deadline) || now < spin_end {
+                Some(now)
+            } else {
+                deadline
+            };
+            self.service(wait).map_err(|e| BusError::Io {
                 bus: self.spec.clone(),
                 source: e,
             })?;
+            if sys::passed(deadline) {
+                return Ok(self.inbox.pop_front());
+            }
         }
     }
 

@@ -1,8 +1,10 @@
 //! Integration tests of bench_can: one binary, one module per area, shared helpers.
 
+mod bus_load;
 mod common;
 mod dbc;
 mod faults;
 mod log;
 mod protocol;
+mod socketcan;
 mod virtual_bus;
