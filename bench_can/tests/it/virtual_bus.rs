@@ -354,3 +354,16 @@ fn regression_sender_exiting_with_unread_data_keeps_its_last_frames() {
     }
     assert_eq!(seqs, (0..100).collect::<Vec<_>>());
 }
+
+#[test]
+fn socket_directory_is_private_to_the_user() {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let dir = bench_can::virtual_bus::socket_dir().unwrap();
+    // Loosen it; the next use makes it private again.
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let dir = bench_can::virtual_bus::socket_dir().unwrap();
+    let meta = std::fs::metadata(&dir).unwrap();
+    assert_eq!(meta.mode() & 0o777, 0o700);
+    // SAFETY: geteuid cannot fail.
+    assert_eq!(meta.uid(), unsafe { libc::geteuid() });
+}
