@@ -1,0 +1,620 @@
+//! Gains files (TOML) and the algorithm registry: `pid | smbc | nndo-smbc`.
+//!
+//! Why strict: a gains file is written by hand or by `hil tune`, and a typo must not
+//! silently run the machine on a default. The gains the paper tunes or states are
+//! **required** (a missing one is an error); secondary settings have documented defaults.
+//! Every value must be finite and, for gains, `>= 0`; unknown keys are errors (a misspelt
+//! `k_1` is caught). Errors name the file and the field.
+//!
+//! # Format
+//!
+//! ```toml
+//! algorithm = "nndo-smbc"    # pid | smbc | nndo-smbc
+//!
+//! # smbc and nndo-smbc: required
+//! c = 1.0
+//! h = 150.0
+//! eta = 4.0
+//! k1 = 456.0
+//! k2 = 158.0
+//! # optional
+//! boundary_layer = 0.5       # m/s^2; absent = the paper's sgn(s)
+//! g3_floor_fraction = 0.05
+//! output_limit = 10.0
+//!
+//! [model]                    # optional, every field defaults (crate::model)
+//! moving_mass = 833.0
+//!
+//! [observer]                 # nndo-smbc only, optional (crate::nndo)
+//! bandwidth = 80.0
+//! ```
+//!
+//! ```toml
+//! algorithm = "pid"
+//! kp = 3000.0                # required
+//! ki = 50.0                  # required
+//! kd = 10.0                  # required
+//! derivative_filter = 0.01   # s, optional
+//! derivative_on = "error"    # or "measurement"
+//! anti_windup = "conditional"   # or "back-calculation", "none"
+//! tracking_time = 0.45       # s, optional (back-calculation)
+//! output_limit = 10.0
+//! ```
+
+use std::fmt;
+use std::str::FromStr;
+
+use toml::{Table, Value};
+
+use crate::Controller;
+use crate::model::PlantModel;
+use crate::nndo::{NndoSmbc, NndoSmbcParams, ObserverParams};
+use crate::pid::{AntiWindup, DerivativeOn, Pid, PidParams};
+use crate::smbc::{Smbc, SmbcParams};
+
+/// A bad gains file or parameter value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GainsError {
+    /// Not TOML, or a table that does not deserialise.
+    #[error("{source_name}: {message}")]
+    Syntax {
+        /// File name (or other origin).
+        source_name: String,
+        /// Parser message.
+        message: String,
+    },
+    /// A required field is absent.
+    #[error("{}missing gain `{field}`{}", prefix(.source_name), for_algo(.algorithm))]
+    Missing {
+        /// File name, empty when not from a file.
+        source_name: String,
+        /// The field.
+        field: String,
+        /// The algorithm that needs it.
+        algorithm: Option<Algorithm>,
+    },
+    /// A field has a bad value.
+    #[error("{}`{field}` = {value}: {reason}", prefix(.source_name))]
+    Invalid {
+        /// File name, empty when not from a file.
+        source_name: String,
+        /// The field.
+        field: String,
+        /// Its value.
+        value: f64,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A field of the wrong type, or an unknown field.
+    #[error("{}`{field}`: {reason}", prefix(.source_name))]
+    Field {
+        /// File name, empty when not from a file.
+        source_name: String,
+        /// The field.
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// An algorithm name that is not registered.
+    #[error("{}unknown algorithm `{name}` (valid: {})", prefix(.source_name), Algorithm::NAMES.join(", "))]
+    UnknownAlgorithm {
+        /// File name, empty when not from a file.
+        source_name: String,
+        /// The name given.
+        name: String,
+    },
+    /// The file's `algorithm` differs from the one asked for.
+    #[error("{source_name}: file is for `{found}` but `{expected}` was requested")]
+    AlgorithmMismatch {
+        /// File name.
+        source_name: String,
+        /// Requested.
+        expected: Algorithm,
+        /// In the file.
+        found: Algorithm,
+    },
+}
+
+fn prefix(source: &str) -> String {
+    if source.is_empty() {
+        String::new()
+    } else {
+        format!("{source}: ")
+    }
+}
+
+fn for_algo(a: &Option<Algorithm>) -> String {
+    a.map(|a| format!(" (required by `{a}`)"))
+        .unwrap_or_default()
+}
+
+impl GainsError {
+    /// An [`GainsError::Invalid`] without a source (set later by the file loader).
+    pub fn invalid(field: &str, value: f64, reason: impl Into<String>) -> Self {
+        Self::Invalid {
+            source_name: String::new(),
+            field: field.to_owned(),
+            value,
+            reason: reason.into(),
+        }
+    }
+
+    /// The same error, attributed to `source`.
+    pub fn with_source(mut self, source: &str) -> Self {
+        match &mut self {
+            Self::Syntax { source_name, .. }
+            | Self::Missing { source_name, .. }
+            | Self::Invalid { source_name, .. }
+            | Self::Field { source_name, .. }
+            | Self::UnknownAlgorithm { source_name, .. }
+            | Self::AlgorithmMismatch { source_name, .. } => {
+                if source_name.is_empty() {
+                    *source_name = source.to_owned();
+                }
+            }
+        }
+        self
+    }
+
+    /// The field the error is about, when there is one.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            Self::Missing { field, .. }
+            | Self::Invalid { field, .. }
+            | Self::Field { field, .. } => Some(field),
+            Self::UnknownAlgorithm { .. } => Some("algorithm"),
+            _ => None,
+        }
+    }
+}
+
+/// Error unless `v` is finite.
+pub(crate) fn check_finite(field: &str, v: f64) -> Result<(), GainsError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(GainsError::invalid(field, v, "must be a finite number"))
+    }
+}
+
+/// Error unless `v` is finite and `>= 0`.
+pub(crate) fn check_non_negative(field: &str, v: f64) -> Result<(), GainsError> {
+    check_finite(field, v)?;
+    if v < 0.0 {
+        Err(GainsError::invalid(field, v, "must not be negative"))
+    } else {
+        Ok(())
+    }
+}
+
+/// Error unless `v` is finite and `> 0`.
+pub(crate) fn check_positive(field: &str, v: f64) -> Result<(), GainsError> {
+    check_finite(field, v)?;
+    if v <= 0.0 {
+        Err(GainsError::invalid(field, v, "must be positive"))
+    } else {
+        Ok(())
+    }
+}
+
+/// The registered algorithms.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Algorithm {
+    /// [`Pid`].
+    Pid,
+    /// [`Smbc`].
+    Smbc,
+    /// [`NndoSmbc`].
+    NndoSmbc,
+}
+
+impl Algorithm {
+    /// Every registered name, in order.
+    pub const NAMES: [&'static str; 3] = ["pid", "smbc", "nndo-smbc"];
+
+    /// The registry name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Pid => "pid",
+            Self::Smbc => "smbc",
+            Self::NndoSmbc => "nndo-smbc",
+        }
+    }
+
+    /// The gains a file for this algorithm must contain.
+    pub fn required_gains(self) -> &'static [&'static str] {
+        match self {
+            Self::Pid => &["kp", "ki", "kd"],
+            Self::Smbc | Self::NndoSmbc => &["c", "h", "eta", "k1", "k2"],
+        }
+    }
+
+    /// The paper's gains for this algorithm.
+    pub fn paper_gains(self) -> Gains {
+        match self {
+            Self::Pid => Gains::Pid(PidParams::default()),
+            Self::Smbc => Gains::Smbc(SmbcParams::default()),
+            Self::NndoSmbc => Gains::NndoSmbc(NndoSmbcParams::default()),
+        }
+    }
+}
+
+impl fmt::Display for Algorithm {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Algorithm {
+    type Err = GainsError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "pid" => Ok(Self::Pid),
+            "smbc" => Ok(Self::Smbc),
+            "nndo-smbc" => Ok(Self::NndoSmbc),
+            _ => Err(GainsError::UnknownAlgorithm {
+                source_name: String::new(),
+                name: s.to_owned(),
+            }),
+        }
+    }
+}
+
+/// The gains of one algorithm.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Gains {
+    /// PID.
+    Pid(PidParams),
+    /// SMBC.
+    Smbc(SmbcParams),
+    /// NNDO-SMBC.
+    NndoSmbc(NndoSmbcParams),
+}
+
+struct Reader<'a> {
+    table: &'a Table,
+    used: Vec<&'static str>,
+    algorithm: Algorithm,
+}
+
+impl Reader<'_> {
+    fn number(&mut self, key: &'static str) -> Result<Option<f64>, GainsError> {
+        self.used.push(key);
+        match self.table.get(key) {
+            None => Ok(None),
+            Some(Value::Float(x)) => Ok(Some(*x)),
+            Some(Value::Integer(i)) => Ok(Some(*i as f64)),
+            Some(other) => Err(GainsError::Field {
+                source_name: String::new(),
+                field: key.to_owned(),
+                reason: format!("must be a number, got a {}", other.type_str()),
+            }),
+        }
+    }
+
+    fn gain(&mut self, key: &'static str) -> Result<f64, GainsError> {
+        let v = self.number(key)?.ok_or_else(|| GainsError::Missing {
+            source_name: String::new(),
+            field: key.to_owned(),
+            algorithm: Some(self.algorithm),
+        })?;
+        check_non_negative(key, v)?;
+        Ok(v)
+    }
+
+    fn string(&mut self, key: &'static str) -> Result<Option<&str>, GainsError> {
+        self.used.push(key);
+        match self.table.get(key) {
+            None => Ok(None),
+            Some(Value::String(s)) => Ok(Some(s)),
+            Some(other) => Err(GainsError::Field {
+                source_name: String::new(),
+                field: key.to_owned(),
+                reason: format!("must be a string, got a {}", other.type_str()),
+            }),
+        }
+    }
+
+    fn section<T: serde::de::DeserializeOwned + Default>(
+        &mut self,
+        key: &'static str,
+    ) -> Result<T, GainsError> {
+        self.used.push(key);
+        match self.table.get(key) {
+            None => Ok(T::default()),
+            Some(v @ Value::Table(_)) => {
+                v.clone()
+                    .try_into()
+                    .map_err(|e: toml::de::Error| GainsError::Field {
+                        source_name: String::new(),
+                        field: key.to_owned(),
+                        reason: e.message().trim().to_owned(),
+                    })
+            }
+            Some(other) => Err(GainsError::Field {
+                source_name: String::new(),
+                field: key.to_owned(),
+                reason: format!("must be a table, got a {}", other.type_str()),
+            }),
+        }
+    }
+
+    fn finish(self) -> Result<(), GainsError> {
+        let mut valid: Vec<&str> = self.used.clone();
+        valid.sort_unstable();
+        for key in self.table.keys() {
+            if !self.used.contains(&key.as_str()) {
+                return Err(GainsError::Field {
+                    source_name: String::new(),
+                    field: key.clone(),
+                    reason: format!(
+                        "unknown field for `{}` (valid: {})",
+                        self.algorithm,
+                        valid.join(", ")
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Gains {
+    /// The algorithm these gains are for.
+    pub fn algorithm(&self) -> Algorithm {
+        match self {
+            Self::Pid(_) => Algorithm::Pid,
+            Self::Smbc(_) => Algorithm::Smbc,
+            Self::NndoSmbc(_) => Algorithm::NndoSmbc,
+        }
+    }
+
+    /// Parses a gains file whose `algorithm` key selects the algorithm. `source_name`
+    /// (usually the path) prefixes every error message.
+    pub fn from_toml_str(text: &str, source_name: &str) -> Result<Self, GainsError> {
+        Self::parse(text, None).map_err(|e| e.with_source(source_name))
+    }
+
+    /// Parses a gains file for a given algorithm (`--algo`): the `algorithm` key may be
+    /// absent, and must match when present.
+    pub fn from_toml_str_for(
+        algorithm: Algorithm,
+        text: &str,
+        source_name: &str,
+    ) -> Result<Self, GainsError> {
+        Self::parse(text, Some(algorithm)).map_err(|e| e.with_source(source_name))
+    }
+
+    fn parse(text: &str, requested: Option<Algorithm>) -> Result<Self, GainsError> {
+        let table: Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| GainsError::Syntax {
+                source_name: String::new(),
+                message: e.to_string().trim().to_owned(),
+            })?;
+        let in_file = match table.get("algorithm") {
+            None => None,
+            Some(Value::String(s)) => Some(s.parse::<Algorithm>()?),
+            Some(other) => {
+                return Err(GainsError::Field {
+                    source_name: String::new(),
+                    field: "algorithm".into(),
+                    reason: format!("must be a string, got a {}", other.type_str()),
+                });
+            }
+        };
+        let algorithm = match (requested, in_file) {
+            (Some(r), Some(f)) if r != f => {
+                return Err(GainsError::AlgorithmMismatch {
+                    source_name: String::new(),
+                    expected: r,
+                    found: f,
+                });
+            }
+            (Some(a), _) | (None, Some(a)) => a,
+            (None, None) => {
+                return Err(GainsError::Missing {
+                    source_name: String::new(),
+                    field: "algorithm".into(),
+                    algorithm: None,
+                });
+            }
+        };
+        let mut r = Reader {
+            table: &table,
+            used: vec!["algorithm"],
+            algorithm,
+        };
+        let gains = match algorithm {
+            Algorithm::Pid => Self::Pid(Self::read_pid(&mut r)?),
+            Algorithm::Smbc => Self::Smbc(Self::read_smbc(&mut r)?),
+            Algorithm::NndoSmbc => {
+                let smbc = Self::read_smbc(&mut r)?;
+                let observer: ObserverParams = r.section("observer")?;
+                observer.validate()?;
+                Self::NndoSmbc(NndoSmbcParams { smbc, observer })
+            }
+        };
+        r.finish()?;
+        Ok(gains)
+    }
+
+    fn read_pid(r: &mut Reader) -> Result<PidParams, GainsError> {
+        let d = PidParams::default();
+        let mut p = PidParams {
+            kp: r.gain("kp")?,
+            ki: r.gain("ki")?,
+            kd: r.gain("kd")?,
+            derivative_filter: r
+                .number("derivative_filter")?
+                .unwrap_or(d.derivative_filter),
+            output_limit: r.number("output_limit")?.unwrap_or(d.output_limit),
+            ..d
+        };
+        p.derivative_on = match r.string("derivative_on")? {
+            None | Some("error") => DerivativeOn::Error,
+            Some("measurement") => DerivativeOn::Measurement,
+            Some(other) => {
+                return Err(GainsError::Field {
+                    source_name: String::new(),
+                    field: "derivative_on".into(),
+                    reason: format!("unknown value `{other}` (valid: error, measurement)"),
+                });
+            }
+        };
+        let tracking_time = r.number("tracking_time")?;
+        p.anti_windup = match r.string("anti_windup")? {
+            Some("back-calculation") => AntiWindup::BackCalculation { tracking_time },
+            None | Some("conditional") => AntiWindup::Conditional,
+            Some("none") => AntiWindup::None,
+            Some(other) => {
+                return Err(GainsError::Field {
+                    source_name: String::new(),
+                    field: "anti_windup".into(),
+                    reason: format!(
+                        "unknown value `{other}` (valid: back-calculation, conditional, none)"
+                    ),
+                });
+            }
+        };
+        if tracking_time.is_some() && !matches!(p.anti_windup, AntiWindup::BackCalculation { .. }) {
+            return Err(GainsError::Field {
+                source_name: String::new(),
+                field: "tracking_time".into(),
+                reason: "only used with anti_windup = \"back-calculation\"".into(),
+            });
+        }
+        p.validate()?;
+        Ok(p)
+    }
+
+    fn read_smbc(r: &mut Reader) -> Result<SmbcParams, GainsError> {
+        let d = SmbcParams::default();
+        let p = SmbcParams {
+            c: r.gain("c")?,
+            h: r.gain("h")?,
+            eta: r.gain("eta")?,
+            k1: r.gain("k1")?,
+            k2: r.gain("k2")?,
+            boundary_layer: r.number("boundary_layer")?,
+            g3_floor_fraction: r
+                .number("g3_floor_fraction")?
+                .unwrap_or(d.g3_floor_fraction),
+            output_limit: r.number("output_limit")?.unwrap_or(d.output_limit),
+            model: r.section::<PlantModel>("model")?,
+        };
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// Builds the controller.
+    pub fn build(&self) -> Result<Box<dyn Controller>, GainsError> {
+        Ok(match self {
+            Self::Pid(p) => Box::new(Pid::new(*p)?),
+            Self::Smbc(p) => Box::new(Smbc::new(*p)?),
+            Self::NndoSmbc(p) => Box::new(NndoSmbc::new(*p)?),
+        })
+    }
+
+    /// Sets one top-level gain by name (what a tuner varies, e.g. `k1`); the result is
+    /// validated.
+    pub fn set(&mut self, name: &str, value: f64) -> Result<(), GainsError> {
+        let unknown = |a: Algorithm| GainsError::Field {
+            source_name: String::new(),
+            field: name.to_owned(),
+            reason: format!(
+                "not a gain of `{a}` (valid: {})",
+                a.required_gains().join(", ")
+            ),
+        };
+        let algo = self.algorithm();
+        match self {
+            Self::Pid(p) => {
+                match name {
+                    "kp" => p.kp = value,
+                    "ki" => p.ki = value,
+                    "kd" => p.kd = value,
+                    _ => return Err(unknown(algo)),
+                }
+                p.validate()
+            }
+            Self::Smbc(p) | Self::NndoSmbc(NndoSmbcParams { smbc: p, .. }) => {
+                match name {
+                    "c" => p.c = value,
+                    "h" => p.h = value,
+                    "eta" => p.eta = value,
+                    "k1" => p.k1 = value,
+                    "k2" => p.k2 = value,
+                    _ => return Err(unknown(algo)),
+                }
+                p.validate()
+            }
+        }
+    }
+
+    /// The gains as a TOML gains file (the required gains and every optional setting;
+    /// `[model]` and `[observer]` in full), which [`Gains::from_toml_str`] reads back.
+    pub fn to_toml_string(&self) -> String {
+        let mut t = Table::new();
+        t.insert("algorithm".into(), self.algorithm().name().into());
+        let smbc = |t: &mut Table, p: &SmbcParams| {
+            for (k, v) in [
+                ("c", p.c),
+                ("h", p.h),
+                ("eta", p.eta),
+                ("k1", p.k1),
+                ("k2", p.k2),
+                ("g3_floor_fraction", p.g3_floor_fraction),
+                ("output_limit", p.output_limit),
+            ] {
+                t.insert(k.into(), v.into());
+            }
+            if let Some(phi) = p.boundary_layer {
+                t.insert("boundary_layer".into(), phi.into());
+            }
+            t.insert(
+                "model".into(),
+                Value::try_from(p.model).expect("model serialises"),
+            );
+        };
+        match self {
+            Self::Pid(p) => {
+                for (k, v) in [
+                    ("kp", p.kp),
+                    ("ki", p.ki),
+                    ("kd", p.kd),
+                    ("derivative_filter", p.derivative_filter),
+                    ("output_limit", p.output_limit),
+                ] {
+                    t.insert(k.into(), v.into());
+                }
+                let on = match p.derivative_on {
+                    DerivativeOn::Error => "error",
+                    DerivativeOn::Measurement => "measurement",
+                };
+                t.insert("derivative_on".into(), on.into());
+                let aw = match p.anti_windup {
+                    AntiWindup::BackCalculation { tracking_time } => {
+                        if let Some(tt) = tracking_time {
+                            t.insert("tracking_time".into(), tt.into());
+                        }
+                        "back-calculation"
+                    }
+                    AntiWindup::Conditional => "conditional",
+                    AntiWindup::None => "none",
+                };
+                t.insert("anti_windup".into(), aw.into());
+            }
+            Self::Smbc(p) => smbc(&mut t, p),
+            Self::NndoSmbc(p) => {
+                smbc(&mut t, &p.smbc);
+                t.insert(
+                    "observer".into(),
+                    Value::try_from(p.observer).expect("observer serialises"),
+                );
+            }
+        }
+        toml::to_string(&t).expect("a table serialises")
+    }
+}

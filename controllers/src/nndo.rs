@@ -1,0 +1,397 @@
+//! The RBF neural-network disturbance observer (NNDO) of Tao et al. (2025), eqs. 36-53
+//! (`shared/paper.md` section 5), and the NNDO-SMBC controller that feeds its estimate
+//! forward.
+//!
+//! # Observer
+//!
+//! The composite disturbance `D` of the chain `x3' = g3 u + f + D` is estimated as
+//! `D_hat = theta_hat^T phi(x)` with `x = [e, e', e''] = [x1 - yd, x2 - yd', x3 - yd'']`
+//! and an auxiliary state `mu`:
+//!
+//! ```text
+//! mu'        = -w mu + w y'' + f + g3 u + D_hat        (y'' = x3)
+//! tau        = y'' - mu            =>   tau' = -w tau + D - D_hat
+//! theta_hat' = lambda tau phi(x),  projected onto |theta_hat| <= m_theta
+//! u          = u_SMBC - D_hat / g3
+//! ```
+//!
+//! # Discretisation
+//!
+//! `tau` is propagated directly, by the exact solution of `tau' = -w tau + x3' - q` over one
+//! period, with `x3` linear between samples (first-order hold, so `x3'` is the secant) and
+//! `q = f + g3 u + D_hat` its mean over the period: `u` and `D_hat` are held (zero-order
+//! hold, as the valve sees them), the state-dependent `f` and `g3` are averaged between the
+//! two samples (trapezoid):
+//!
+//! ```text
+//! a     = exp(-w dt)
+//! q     = (f_{k-1} + f_k)/2 + (g3_{k-1} + g3_k)/2 u_{k-1} + D_hat_{k-1}
+//! tau_k = a tau_{k-1} + (1 - a)/w * ((x3_k - x3_{k-1})/dt - q)
+//! ```
+//!
+//! (`mu_k = x3_k - tau_k`). This is unconditionally stable for any `w dt` and exact for
+//! piecewise-linear signals. Holding `f` at `f_{k-1}` instead (plain ZOH) leaves a residual
+//! "disturbance" of about `f' dt/2` (17 m/s^3 on the 0.1 m, 0.325 Hz sine, because
+//! `f = -wh^2 x2` changes fast) that the observer would learn. `q` uses the command actually
+//! applied (after saturation) and the model's `g3` on its branch without the division floor:
+//! otherwise saturation would look like a disturbance and wind the weights up. The weights are updated by forward Euler,
+//! `theta_k = P(theta_{k-1} + lambda dt tau_k phi(x_k))`, with `P` the Euclidean projection
+//! onto the ball `|theta| <= m_theta` (non-expansive, so the bound holds exactly at every
+//! sample); the first update after a reset only initialises (`tau = 0`). A refused update
+//! (non-finite input, bad `dt`) keeps the weights and restarts the `tau` filter the same way,
+//! since the observer no longer knows what the valve held in between.
+//!
+//! # Choice of the open parameters (the paper gives none)
+//!
+//! | field | default | unit | why |
+//! |---|---|---|---|
+//! | `input_scale` | [0.2, 0.5, 5.0] | m, m/s, m/s^2 | half the 0.4 m stroke; the ~0.5 m/s full-flow speed (85 L/min on A1); 0.5 m/s reached in 0.1 s |
+//! | `centres_per_axis` | 3 | - | a 3x3x3 grid at -1, 0, +1 (normalised): 27 neurons cover the scaled box; the whole update costs ~0.5 us |
+//! | `width` | 1.0 | normalised | equal to the centre spacing: neighbours overlap at `exp(-1/2)`, no holes, no ill-conditioning |
+//! | `bandwidth` (`w`) | 80 | rad/s | see below |
+//! | `adaptation_rate` (`lambda`) | 306 | - | `lambda |phi(0)|^2 = 40^2`, see below |
+//! | `theta_max` (`m_theta`) | 1e4 | m/s^3 | `|D_hat| <= m_theta |phi| ~ 2.3e4 m/s^3` near `x = 0`: about 12 V of authority at the nominal `g3 = 1964`, just above the 10 V the valve has |
+//!
+//! **Bandwidth.** With small tracking errors `phi(x) ~ phi(0)` and `D_hat' = lambda |phi|^2
+//! tau`, so the observer is the linear filter
+//! `D_hat'' + w D_hat' + lambda |phi|^2 D_hat = lambda |phi|^2 D`: second order with
+//! `wn^2 = lambda |phi(0)|^2` and `2 zeta wn = w`. The grid gives `|phi(0)|^2 = 1 + 6/e +
+//! 12/e^2 + 8/e^3 = 5.229`. We take `wn = 40 rad/s` (6.4 Hz) and `zeta = 1` (no overshoot):
+//! `w = 80 rad/s`, `lambda = 1600/5.229 = 306`.
+//!
+//! * 2 ms period: `w dt = 0.16`; the discrete observer's poles are a double pole at
+//!   `z ~ 0.923` (`exp(-40 dt)`), well inside the unit circle, with a factor 20 margin to
+//!   the 1571 rad/s Nyquist rate.
+//! * 33.5 Hz hydraulic mode (210.7 rad/s): a factor 5 above `wn`, so the observer does not
+//!   try to cancel the pressure ringing (which is in `x3` and partly in `f`) and its estimate
+//!   is not modulated by it.
+//! * Disturbances: the paper's 0.325 Hz sine (2 rad/s) is estimated with a residual of
+//!   `|1 - H| ~ 2 zeta w/wn = 10 %`; load steps settle in `~ 6/wn = 0.15 s`.
+//! * The 3 Hz valve (18.85 rad/s) is not in the chain model. On the real valve the
+//!   observer sees the valve lag as a disturbance; `wn` above the valve's bandwidth can
+//!   make the compensation fight it. That is a property of the paper's design on this
+//!   plant, to be checked in closed loop on bench_cylinder (not on the ideal chain).
+//!
+//! Measured on the ideal chain (`tests/it/nndo.rs`): see the test names and the README.
+
+use serde::{Deserialize, Serialize};
+
+use crate::gains::{GainsError, check_positive};
+use crate::model::{FlowBranch, ModelTerms};
+use crate::rbf::RbfNetwork;
+use crate::smbc::{ChainState, Smbc, SmbcParams};
+use crate::{
+    Command, Controller, Diagnostics, Measurement, ObserverDiagnostics, Reference, check_inputs,
+};
+
+/// Observer parameters (`[observer]` in a gains file). See the [module docs](self).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObserverParams {
+    /// Filter bandwidth `w`, rad/s.
+    pub bandwidth: f64,
+    /// Adaptation rate `lambda`.
+    pub adaptation_rate: f64,
+    /// Weight bound `m_theta` (Euclidean norm), m/s^3.
+    pub theta_max: f64,
+    /// Scales of `[e, e', e'']`, m, m/s, m/s^2.
+    pub input_scale: [f64; 3],
+    /// Grid centres per input axis.
+    pub centres_per_axis: usize,
+    /// Gaussian width `b`, normalised units.
+    pub width: f64,
+}
+
+impl Default for ObserverParams {
+    fn default() -> Self {
+        Self {
+            bandwidth: 80.0,
+            adaptation_rate: 306.0,
+            theta_max: 1e4,
+            input_scale: [0.2, 0.5, 5.0],
+            centres_per_axis: 3,
+            width: 1.0,
+        }
+    }
+}
+
+impl ObserverParams {
+    /// Checks every field (all positive; at most 9 centres per axis).
+    pub fn validate(&self) -> Result<(), GainsError> {
+        check_positive("observer.bandwidth", self.bandwidth)?;
+        check_positive("observer.adaptation_rate", self.adaptation_rate)?;
+        check_positive("observer.theta_max", self.theta_max)?;
+        for (i, s) in self.input_scale.iter().enumerate() {
+            check_positive(&format!("observer.input_scale[{i}]"), *s)?;
+        }
+        if !(1..=9).contains(&self.centres_per_axis) {
+            return Err(GainsError::invalid(
+                "observer.centres_per_axis",
+                self.centres_per_axis as f64,
+                "must be 1..=9",
+            ));
+        }
+        check_positive("observer.width", self.width)
+    }
+
+    /// The network these parameters describe.
+    pub fn network(&self) -> RbfNetwork {
+        RbfNetwork::grid(self.input_scale.to_vec(), self.centres_per_axis, self.width)
+    }
+}
+
+/// One observer update's outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ObserverStep {
+    /// `D_hat`, m/s^3.
+    pub d_hat: f64,
+    /// `tau`, m/s^2.
+    pub tau: f64,
+    /// `|theta_hat|` after the update.
+    pub theta_norm: f64,
+    /// True when the projection acted.
+    pub projected: bool,
+}
+
+/// The RBF disturbance observer. See the [module docs](self).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observer {
+    params: ObserverParams,
+    net: RbfNetwork,
+    theta: Vec<f64>,
+    phi: Vec<f64>,
+    tau: f64,
+    last: Option<Held>,
+    pending_terms: ModelTerms,
+}
+
+/// What the observer holds from the previous sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Held {
+    x3: f64,
+    f: f64,
+    g3: f64,
+    u: f64,
+    d_hat: f64,
+}
+
+impl Observer {
+    /// An observer with validated parameters and zero weights.
+    pub fn new(params: ObserverParams) -> Result<Self, GainsError> {
+        params.validate()?;
+        let net = params.network();
+        let n = net.len();
+        Ok(Self {
+            params,
+            net,
+            theta: vec![0.0; n],
+            phi: vec![0.0; n],
+            tau: 0.0,
+            last: None,
+            pending_terms: ModelTerms::default(),
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &ObserverParams {
+        &self.params
+    }
+
+    /// The network.
+    pub fn network(&self) -> &RbfNetwork {
+        &self.net
+    }
+
+    /// The weights `theta_hat`.
+    pub fn theta(&self) -> &[f64] {
+        &self.theta
+    }
+
+    /// Advances `tau` and the weights to this sample and returns `D_hat`. `terms` are the
+    /// model terms measured now (`x3`, `f`, `g3`), `input = [e, e', e'']`. Call
+    /// [`Observer::commit`] with the applied command afterwards.
+    pub fn step(&mut self, dt: f64, terms: &ModelTerms, input: [f64; 3]) -> ObserverStep {
+        self.net.activations(&input, &mut self.phi);
+        let mut projected = false;
+        if let Some(prev) = self.last {
+            let w = self.params.bandwidth;
+            let a = (-w * dt).exp();
+            // q over the last period: u and D_hat held, f and g3 trapezoidal.
+            let g3_now = terms.g3(FlowBranch::of(prev.u));
+            let q = 0.5 * (prev.f + terms.f) + 0.5 * (prev.g3 + g3_now) * prev.u + prev.d_hat;
+            self.tau = a * self.tau + (1.0 - a) / w * ((terms.x3 - prev.x3) / dt - q);
+            let k = self.params.adaptation_rate * dt * self.tau;
+            for (t, p) in self.theta.iter_mut().zip(&self.phi) {
+                *t += k * p;
+            }
+            let norm = self.norm();
+            if norm > self.params.theta_max {
+                let r = self.params.theta_max / norm;
+                self.theta.iter_mut().for_each(|t| *t *= r);
+                projected = true;
+            }
+        }
+        let d_hat = RbfNetwork::output(&self.theta, &self.phi);
+        self.last = Some(Held {
+            x3: terms.x3,
+            f: terms.f,
+            g3: 0.0,
+            u: 0.0,
+            d_hat,
+        });
+        self.pending_terms = *terms;
+        ObserverStep {
+            d_hat,
+            tau: self.tau,
+            theta_norm: self.norm(),
+            projected,
+        }
+    }
+
+    /// Records the command `u` (V) applied until the next sample, after saturation.
+    pub fn commit(&mut self, u: f64) {
+        let g3 = self.pending_terms.g3(FlowBranch::of(u));
+        if let Some(held) = self.last.as_mut() {
+            held.u = u;
+            held.g3 = g3;
+        }
+    }
+
+    /// `|theta_hat|`.
+    pub fn norm(&self) -> f64 {
+        self.theta.iter().map(|t| t * t).sum::<f64>().sqrt()
+    }
+
+    /// Forgets the held sample (the next step re-initialises `tau = 0`) but keeps the
+    /// weights: used when an update is refused, because the command the valve held since
+    /// is then unknown to the observer.
+    pub fn restart_filter(&mut self) {
+        self.tau = 0.0;
+        self.last = None;
+    }
+
+    /// Zero weights, `tau = 0`, next step re-initialises.
+    pub fn reset(&mut self) {
+        self.theta.iter_mut().for_each(|t| *t = 0.0);
+        self.tau = 0.0;
+        self.last = None;
+    }
+}
+
+/// NNDO-SMBC parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct NndoSmbcParams {
+    /// The sliding-mode law.
+    pub smbc: SmbcParams,
+    /// The observer.
+    pub observer: ObserverParams,
+}
+
+/// SMBC with the observer's estimate fed forward: `u = u_SMBC - D_hat/g3`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NndoSmbc {
+    smbc: Smbc,
+    observer: Observer,
+}
+
+impl NndoSmbc {
+    /// A controller with validated parameters.
+    pub fn new(params: NndoSmbcParams) -> Result<Self, GainsError> {
+        Ok(Self {
+            smbc: Smbc::new(params.smbc)?,
+            observer: Observer::new(params.observer)?,
+        })
+    }
+
+    /// The sliding-mode part.
+    pub fn smbc(&self) -> &Smbc {
+        &self.smbc
+    }
+
+    /// The observer.
+    pub fn observer(&self) -> &Observer {
+        &self.observer
+    }
+
+    /// One update on given chain states and model terms (the ideal-model entry point).
+    /// `dt` must be positive and finite (checked by [`Controller::update`]).
+    pub fn update_chain(
+        &mut self,
+        dt: f64,
+        x: &ChainState,
+        terms: &ModelTerms,
+        r: &Reference,
+    ) -> Command {
+        let law = self.smbc.law(x, terms.f, r);
+        let input = [law.e1, x.x2 - r.vel, x.x3 - r.acc];
+        let obs = self.observer.step(dt, terms, input);
+        let out = self.smbc.command(&law, terms, obs.d_hat);
+        self.observer.commit(out.volts);
+        Command {
+            volts: out.volts,
+            saturated: out.saturated,
+            diagnostics: Diagnostics {
+                tracking_error: law.e1,
+                unsaturated_volts: out.unsaturated,
+                fault: None,
+                sliding: Some(out.sliding),
+                observer: Some(ObserverDiagnostics {
+                    d_hat: obs.d_hat,
+                    tau: obs.tau,
+                    theta_norm: obs.theta_norm,
+                    projected: obs.projected,
+                    u_comp: out.u_comp,
+                }),
+            },
+        }
+    }
+}
+
+impl Controller for NndoSmbc {
+    fn name(&self) -> &'static str {
+        "nndo-smbc"
+    }
+
+    fn update(&mut self, dt: f64, measurement: &Measurement, reference: &Reference) -> Command {
+        if let Some(fault) = check_inputs(dt, measurement, reference) {
+            self.observer.restart_filter();
+            return Command::refused(fault);
+        }
+        let (x, terms) = self.smbc.measure(measurement);
+        self.update_chain(dt, &x, &terms, reference)
+    }
+
+    fn reset(&mut self) {
+        self.observer.reset();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tau_filter_matches_the_exact_solution_for_a_constant_disturbance() {
+        // Open loop: x3' = D constant, q = 0 (no u, f, D_hat with a tiny adaptation rate).
+        let mut obs = Observer::new(ObserverParams {
+            adaptation_rate: 1e-12,
+            ..ObserverParams::default()
+        })
+        .unwrap();
+        let (d, dt, w) = (100.0, 0.002, 80.0);
+        let mut x3 = 0.0;
+        let mut tau = 0.0;
+        for _ in 0..500 {
+            let terms = ModelTerms {
+                x3,
+                ..ModelTerms::default()
+            };
+            tau = obs.step(dt, &terms, [0.0; 3]).tau;
+            obs.commit(0.0);
+            x3 += d * dt;
+        }
+        // tau(t) = D/w (1 - exp(-w t)) with t = 499 dt ~ 1 s.
+        let t = 499.0 * dt;
+        assert!((tau - d / w * (1.0 - (-w * t).exp())).abs() < 1e-9, "{tau}");
+    }
+}

@@ -1,0 +1,13 @@
+//! The controllers crate's integration tests: one binary, one module per subject.
+//!
+//! Run with `cargo test -p controllers --test it -- --nocapture` to see the measured
+//! numbers each test prints.
+
+mod common;
+mod gains;
+mod model;
+mod nndo;
+mod pid;
+mod pid_stability;
+mod pso;
+mod smbc;
