@@ -3,6 +3,7 @@
 //! Run with `cargo test -p controllers --test it -- --nocapture` to see the measured
 //! numbers each test prints.
 
+mod bench_controller;
 mod common;
 mod gains;
 mod model;
