@@ -218,14 +218,14 @@ impl Loop {
         self.seen = [Seen::default(); 3];
         self.tick = Some((tick, period));
         self.ticks_seen += 1;
-        if self.ticks_seen == CARRIAGE_TICKS {
-            if let Some(c) = self.cylinders.iter().find(|c| !self.ever_seen[c.index()]) {
-                return Err(anyhow!(
-                    "--cylinders: the bus does not carry cylinder '{}' (no {}_Motion frame in {CARRIAGE_TICKS} ticks)",
-                    c.name().to_lowercase(),
-                    c.name()
-                ));
-            }
+        if self.ticks_seen == CARRIAGE_TICKS
+            && let Some(c) = self.cylinders.iter().find(|c| !self.ever_seen[c.index()])
+        {
+            return Err(anyhow!(
+                "--cylinders: the bus does not carry cylinder '{}' (no {}_Motion frame in {CARRIAGE_TICKS} ticks)",
+                c.name().to_lowercase(),
+                c.name()
+            ));
         }
         Ok(())
     }
@@ -284,7 +284,7 @@ impl Loop {
             }
         }
         self.send_command(bus, volts, enable)?;
-        if tick % 10 == 0 {
+        if tick.is_multiple_of(10) {
             let state = self.state();
             self.heartbeat(bus, state)?;
         }
@@ -323,11 +323,11 @@ fn run(args: &Args, stop: &AtomicBool) -> Result<()> {
                 .map_err(|e| e.context(Invalid))?,
             _ => lp.on_frame(decoded),
         }
-        if let Some((tick, period)) = lp.tick {
-            if lp.complete() {
-                lp.tick = None;
-                lp.control(bus.as_mut(), tick, period)?;
-            }
+        if let Some((tick, period)) = lp.tick
+            && lp.complete()
+        {
+            lp.tick = None;
+            lp.control(bus.as_mut(), tick, period)?;
         }
     }
     // Leave the valves centred.
