@@ -17,6 +17,7 @@
 //! | [`nndo`] | RBF disturbance observer with projection, NNDO-SMBC controller | section 5 |
 //! | [`pso`] | the paper's particle swarm optimiser and the ITAE fitness | section 6 |
 //! | [`gains`] | gains files (TOML), algorithm selection by name | - |
+//! | [`identify`] | least-squares fits of G1 (valve) and G2 (cylinder) from recorded data | section 5.1 |
 //!
 //! All three controllers implement [`Controller`]: one `update` per sensor sample, with the
 //! measurement in SI units (m, m/s, Pa), the reference with its derivatives up to the jerk,
@@ -29,6 +30,7 @@
 #![warn(missing_docs)]
 
 pub mod gains;
+pub mod identify;
 pub mod model;
 pub mod nndo;
 pub mod pid;

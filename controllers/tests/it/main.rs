@@ -6,6 +6,7 @@
 mod bench_controller;
 mod common;
 mod gains;
+mod identify;
 mod model;
 mod nndo;
 mod pid;
