@@ -10,7 +10,8 @@
 //! `<Cyl>_Pressure`) and the reference (`<Cyl>_Ref` + `<Cyl>_RefDyn`, or `Ref_All`). Once
 //! every frame the configured cylinders need has arrived after a `Sync`, the controller
 //! computes with the bench's period as `dt` — never the wall clock, so it behaves the
-//! same in lockstep and in real time — and sends one `Valve_Cmd` for that tick. A tick
+//! same in lockstep and in real time — and sends one `Valve_Cmd` for that tick, last (a
+//! heartbeat due on that tick goes before it). A tick
 //! whose frames are still incomplete when the next `Sync` comes is skipped rather than
 //! answered late: the bench must never mistake an old answer for a new one.
 //!
@@ -283,12 +284,13 @@ impl Loop {
                 enable[i] = true;
             }
         }
-        self.send_command(bus, volts, enable)?;
+        // The heartbeat goes first: the bench takes Valve_Cmd as the end of our answer,
+        // and anything sent after it would land in the next tick (docs/scenario.md).
         if tick.is_multiple_of(10) {
             let state = self.state();
             self.heartbeat(bus, state)?;
         }
-        Ok(())
+        self.send_command(bus, volts, enable)
     }
 }
 

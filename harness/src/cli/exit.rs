@@ -7,18 +7,36 @@ use std::process::ExitCode;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Exit {
     /// 0: success.
-    Ok = 0,
+    Ok,
     /// 1: the world failed (bus gone, I/O error, no such bus).
-    Runtime = 1,
+    Runtime,
     /// 2: the input is wrong (arguments, frame syntax, a malformed file).
-    Input = 2,
+    Input,
+    /// 3: the controller under test failed to start or died.
+    ControllerFault,
     /// 4: a bug in `hil`.
-    Internal = 4,
+    Internal,
+    /// `hil run`'s verdict (1 fail, 3 controller fault, 130 aborted).
+    Verdict(u8),
+}
+
+impl Exit {
+    /// The numeric code.
+    pub fn code(self) -> u8 {
+        match self {
+            Exit::Ok => 0,
+            Exit::Runtime => 1,
+            Exit::Input => 2,
+            Exit::ControllerFault => 3,
+            Exit::Internal => 4,
+            Exit::Verdict(c) => c,
+        }
+    }
 }
 
 impl From<Exit> for ExitCode {
     fn from(e: Exit) -> Self {
-        ExitCode::from(e as u8)
+        ExitCode::from(e.code())
     }
 }
 

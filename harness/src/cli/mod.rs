@@ -1,12 +1,15 @@
 //! Parsing, dispatch and exit codes of `hil`.
 //!
-//! Subcommand groups are modules (`bus` now; `run`, `check` and the rest join them as
+//! Subcommand groups are modules (`bus`, `run`, `check`; the rest join them as
 //! siblings): each declares its clap arguments and a `run` returning [`CliResult`], and
 //! says by the error's [`Exit`] class whether a failure is the user's input (2) or the
-//! world (1). A panic is a bug in `hil` and exits 4.
+//! world (1). A panic is a bug in `hil` and exits 4. The work itself is in the
+//! `harness` library; these modules only parse, dispatch and print.
 
 mod bus;
+mod check;
 mod exit;
+mod run;
 mod signals;
 
 use std::process::ExitCode;
@@ -17,10 +20,13 @@ pub use exit::{Classify, CliResult, Exit, Failure};
 
 const EXIT_CODES: &str = "\
 Exit codes:
-  0  success
-  1  runtime failure (bus gone, no such bus or interface, I/O error)
-  2  invalid input (bad arguments, malformed ID#DATA or filter, unreadable log or DBC, with file:line)
-  4  internal error (a bug in hil: please report it)";
+  0  success (hil run: every criterion passed)
+  1  runtime failure (bus gone, no such bus, I/O error); hil run: a criterion failed
+  2  invalid input (bad arguments or scenario, malformed ID#DATA or filter, unreadable log
+     or DBC; with file:line:field)
+  3  hil run: controller fault (crash, exit, no heartbeat, safe-state trip)
+  4  internal error (a bug in hil, or the run could not be carried out: please report it)
+  130  hil run: aborted by SIGINT/SIGTERM (report.json says `aborted`)";
 
 /// The excavator HIL harness.
 #[derive(Debug, Parser)]
@@ -35,11 +41,19 @@ enum Command {
     /// CAN bus tools: serve a virtual bus, dump, send, decode logs (like can-utils).
     #[command(subcommand, after_help = EXIT_CODES)]
     Bus(bus::BusCommand),
+    /// Run a scenario against a controller (lockstep) and report the verdict.
+    #[command(after_help = EXIT_CODES)]
+    Run(run::Args),
+    /// Validate a scenario (.toml) or a DBC (.dbc) without running it.
+    #[command(after_help = EXIT_CODES)]
+    Check(check::Args),
 }
 
 fn run(cli: Cli) -> CliResult {
     match cli.command {
         Command::Bus(cmd) => bus::run(cmd),
+        Command::Run(a) => run::run(a),
+        Command::Check(a) => check::run(a),
     }
 }
 

@@ -29,6 +29,11 @@ impl Stop {
         Ok(Stop(flag))
     }
 
+    /// The flag itself, for library loops that poll it (the runner).
+    pub fn flag(&self) -> &AtomicBool {
+        &self.0
+    }
+
     /// Whether a stop was asked for.
     pub fn requested(&self) -> bool {
         self.0.load(Ordering::Relaxed)

@@ -159,3 +159,91 @@ pub fn dump(args: &[&str]) -> Running {
     p.wait_stderr("listening on", Duration::from_secs(20));
     p
 }
+
+/// The workspace root.
+pub fn workspace() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf()
+}
+
+/// The `p_controller` example, built by `cargo test` next to `hil`
+/// (`target/<profile>/examples/p_controller`).
+pub fn p_controller() -> std::path::PathBuf {
+    let hil = std::path::Path::new(env!("CARGO_BIN_EXE_hil"));
+    let p = hil
+        .parent()
+        .expect("target/<profile>")
+        .join("examples")
+        .join("p_controller");
+    assert!(
+        p.is_file(),
+        "{} is missing: `cargo test -p harness` builds it (or `cargo build -p harness --examples`)",
+        p.display()
+    );
+    p
+}
+
+/// `--controller` value running the example with `extra` arguments.
+pub fn p_controller_cmd(extra: &str) -> String {
+    format!("{} --bus {{bus}} {extra}", p_controller().display())
+}
+
+/// Writes a bucket scenario into `dir`: `head` at the top level, the plant's parameter
+/// file by absolute path, `controller` lines in `[controller]` (whose command the tests
+/// replace with `--controller`), `body` appended (reference, criteria, ...).
+pub fn write_scenario(
+    dir: &std::path::Path,
+    name: &str,
+    head: &str,
+    controller: &str,
+    body: &str,
+) -> std::path::PathBuf {
+    let params = workspace().join("fixtures/plants/bench_cylinder.toml");
+    let text = format!(
+        "name = \"{name}\"\nseed = 7\n{head}\n\n[plant]\nname = \"bench_cylinder\"\nparams = \"{}\"\n\
+         overrides = [\"initial.position = 0.05\"]\n\n[controller]\ncommand = [\"p_controller\"]\n{controller}\n\n{body}\n",
+        params.display()
+    );
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).expect("write scenario");
+    path
+}
+
+/// Runs `hil ARGS` to completion within `timeout`.
+pub fn run_for(args: &[&str], timeout: Duration) -> Done {
+    Running::spawn(args).finish(timeout)
+}
+
+/// Parses `DIR/report.json`.
+pub fn report(dir: &std::path::Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("report.json")).expect("report.json");
+    serde_json::from_str(&text).expect("report.json is JSON")
+}
+
+/// The reference controller `bench-controller` beside `hil`, built on demand: `cargo test
+/// --workspace` builds it anyway, `cargo test -p harness` alone does not.
+pub fn ensure_bench_controller() -> std::path::PathBuf {
+    let hil = std::path::Path::new(env!("CARGO_BIN_EXE_hil"));
+    let p = hil
+        .parent()
+        .expect("target/<profile>")
+        .join("bench-controller");
+    if !p.is_file() {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let profile_dir = hil
+            .parent()
+            .and_then(|d| d.file_name())
+            .and_then(|n| n.to_str());
+        let mut cmd = Command::new(cargo);
+        cmd.args(["build", "-p", "controllers", "--bin", "bench-controller"]);
+        if profile_dir == Some("release") {
+            cmd.arg("--release");
+        }
+        let status = cmd.status().expect("cargo runs");
+        assert!(status.success(), "building bench-controller failed");
+    }
+    assert!(p.is_file(), "{} missing after building it", p.display());
+    p
+}

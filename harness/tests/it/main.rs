@@ -1,5 +1,7 @@
 //! End-to-end tests of the `hil` binary: one test binary, one module per area.
 
 mod bus;
+mod check;
 mod common;
 mod decode;
+mod run;

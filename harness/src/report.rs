@@ -1,0 +1,435 @@
+//! The verdict and its evidence: `report.json`, `junit.xml`, the terminal summary.
+//!
+//! `report.json` is an interface (CI scripts, dashboards and campaign merges read it),
+//! so it is versioned ([`SCHEMA_VERSION`]) and documented field by field in
+//! `docs/scenario.md`; fields are only ever added within a major version. `junit.xml`
+//! has one test case per pass criterion, so a CI server shows which limit a controller
+//! broke, plus one for the run itself (a controller fault or an abort fails it).
+//!
+//! The verdict, in order of precedence: `aborted` (SIGINT/SIGTERM), `controller_fault`
+//! (crash, exit, no heartbeat, safe-state trip), `fail` (a criterion failed), `pass`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::metrics::{Latency, TrackingMetrics};
+use crate::record::RecordError;
+use crate::scenario::Scenario;
+
+/// Version of the `report.json` schema.
+pub const SCHEMA_VERSION: &str = "1.0";
+
+/// The outcome of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// Every criterion passed.
+    Pass,
+    /// A criterion failed.
+    Fail,
+    /// Stopped by a signal.
+    Aborted,
+    /// The controller crashed, exited, never started or went silent.
+    ControllerFault,
+}
+
+impl Verdict {
+    /// The exit code of `hil run` for this verdict.
+    pub fn exit_code(self) -> u8 {
+        match self {
+            Verdict::Pass => 0,
+            Verdict::Fail => 1,
+            Verdict::ControllerFault => 3,
+            Verdict::Aborted => 130,
+        }
+    }
+    /// As in the report.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Pass => "pass",
+            Verdict::Fail => "fail",
+            Verdict::Aborted => "aborted",
+            Verdict::ControllerFault => "controller_fault",
+        }
+    }
+}
+
+/// Bad frames from the controller, by kind.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct BadFrames {
+    /// Ids the bench protocol does not have.
+    pub unknown_id: u64,
+    /// Wrong length, classical/FD mix-up, remote frames.
+    pub wrong_dlc: u64,
+    /// CRC mismatches.
+    pub crc_errors: u64,
+    /// Values outside their DBC range or enumeration.
+    pub out_of_range: u64,
+    /// Valid frames the controller has no business sending (e.g. `Sync`).
+    pub unexpected: u64,
+    /// Alive-counter gaps (lost, repeated, out of order) in `Valve_Cmd`/`Ctrl_Heartbeat`.
+    pub alive_gaps: u64,
+}
+
+impl BadFrames {
+    /// Frames that failed a check (alive gaps are not frames and are not counted).
+    pub fn total(&self) -> u64 {
+        self.unknown_id + self.wrong_dlc + self.crc_errors + self.out_of_range + self.unexpected
+    }
+}
+
+/// Bus and timing figures.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct CanReport {
+    /// Ticks without a `Valve_Cmd` within the response timeout.
+    pub deadline_misses: u64,
+    /// Frames inferred lost from alive counters, plus frames the bus dropped.
+    pub frames_lost: u64,
+    /// CRC errors in the controller's frames.
+    pub crc_errors: u64,
+    /// Wire busy time over bus time, % (the wire model's, stuff bits included).
+    pub bus_load_percent: f64,
+    /// Wall-clock time from sending `Sync` to receiving `Valve_Cmd`, µs.
+    pub latency_us: Latency,
+    /// Frames in the candump log (both directions).
+    pub frames_total: u64,
+    /// Frames the controller sent.
+    pub frames_from_controller: u64,
+    /// Alive-counter gaps in the controller's frames.
+    pub alive_gaps: u64,
+    /// Bad frames by kind.
+    pub bad_frames: BadFrames,
+}
+
+/// One cylinder's results.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CylinderReport {
+    /// The metrics, flattened into the cylinder's object.
+    #[serde(flatten)]
+    pub metrics: TrackingMetrics,
+}
+
+/// One evaluated criterion.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CriterionResult {
+    /// `bucket.max_abs_error_mm`, `can.deadline_misses`, ...
+    pub name: String,
+    /// The limit (value must be <= limit).
+    pub limit: f64,
+    /// The measured value (`null`: not measurable, e.g. a step that never settled).
+    pub value: Option<f64>,
+    /// Whether it passed.
+    pub passed: bool,
+}
+
+/// Something that happened during the run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FaultEvent {
+    /// Virtual time, s.
+    pub t_s: f64,
+    /// `deadline_miss`, `safe_state`, `controller_exit`, `no_heartbeat`, `crc_error`, ...
+    pub kind: String,
+    /// Details.
+    pub detail: String,
+}
+
+/// `report.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// [`SCHEMA_VERSION`].
+    pub schema_version: &'static str,
+    /// Scenario name.
+    pub scenario: String,
+    /// Scenario file.
+    pub scenario_file: String,
+    /// The verdict.
+    pub verdict: Verdict,
+    /// Why, in words.
+    pub reason: String,
+    /// `lockstep`.
+    pub mode: &'static str,
+    /// Seed.
+    pub seed: u64,
+    /// Control period, s.
+    pub period_s: f64,
+    /// Simulated time reached, s.
+    pub sim_time_s: f64,
+    /// Wall time of the whole run (start-up included), s.
+    pub wall_time_s: f64,
+    /// Simulated seconds per wall second of the tick loop.
+    pub realtime_factor: f64,
+    /// The bus string.
+    pub bus: String,
+    /// The controller's argv.
+    pub controller: Vec<String>,
+    /// The controller's pid (its process group id), for post-mortems.
+    pub controller_pid: Option<u32>,
+    /// How the controller ended.
+    pub controller_end: Option<String>,
+    /// Per cylinder.
+    pub cylinders: BTreeMap<String, CylinderReport>,
+    /// Bus and timing.
+    pub can: CanReport,
+    /// Criteria, evaluated.
+    pub criteria: Vec<CriterionResult>,
+    /// Events (at most 50 per kind; the counts in `can` are complete).
+    pub faults: Vec<FaultEvent>,
+    /// The run directory.
+    #[serde(skip)]
+    pub out_dir: PathBuf,
+}
+
+impl Report {
+    /// Builds the report and its verdict. `end` is the verdict forced by how the run
+    /// ended (abort, controller fault), if any.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        scenario: &Scenario,
+        end: Option<(Verdict, String)>,
+        sim_time_s: f64,
+        wall_time_s: f64,
+        loop_wall_s: f64,
+        cylinders: BTreeMap<String, CylinderReport>,
+        can: CanReport,
+        faults: Vec<FaultEvent>,
+    ) -> Report {
+        let criteria = evaluate(scenario, &cylinders, &can);
+        let failed: Vec<&str> = criteria
+            .iter()
+            .filter(|c| !c.passed)
+            .map(|c| c.name.as_str())
+            .collect();
+        let (verdict, reason) = match end {
+            Some(v) => v,
+            None if failed.is_empty() => (Verdict::Pass, "all criteria passed".to_string()),
+            None => (Verdict::Fail, format!("failed: {}", failed.join(", "))),
+        };
+        let f = &scenario.file;
+        Report {
+            schema_version: SCHEMA_VERSION,
+            scenario: f.name.clone(),
+            scenario_file: scenario.path.display().to_string(),
+            verdict,
+            reason,
+            mode: f.mode.as_str(),
+            seed: f.seed,
+            period_s: f.period,
+            sim_time_s,
+            wall_time_s,
+            realtime_factor: if loop_wall_s > 0.0 {
+                sim_time_s / loop_wall_s
+            } else {
+                0.0
+            },
+            bus: String::new(),
+            controller: Vec::new(),
+            controller_pid: None,
+            controller_end: None,
+            cylinders,
+            can,
+            criteria,
+            faults,
+            out_dir: PathBuf::new(),
+        }
+    }
+
+    /// The report without its wall-clock figures: what two runs with the same seed must
+    /// have in common, bit for bit.
+    pub fn reproducible_part(&self) -> serde_json::Value {
+        let mut v = serde_json::to_value(self).unwrap_or_default();
+        if let Some(o) = v.as_object_mut() {
+            for k in [
+                "wall_time_s",
+                "realtime_factor",
+                "bus",
+                "controller",
+                "controller_pid",
+            ] {
+                o.remove(k);
+            }
+            if let Some(can) = o.get_mut("can").and_then(|c| c.as_object_mut()) {
+                can.remove("latency_us");
+            }
+        }
+        v
+    }
+}
+
+fn evaluate(
+    scenario: &Scenario,
+    cylinders: &BTreeMap<String, CylinderReport>,
+    can: &CanReport,
+) -> Vec<CriterionResult> {
+    let mut out = Vec::new();
+    let mut check = |name: String, limit: Option<f64>, value: Option<f64>| {
+        if let Some(limit) = limit {
+            out.push(CriterionResult {
+                passed: value.is_some_and(|v| v <= limit),
+                name,
+                limit,
+                value,
+            });
+        }
+    };
+    for (cyl, c) in &scenario.cylinder_criteria {
+        let Some(m) = cylinders.get(cyl).map(|r| &r.metrics) else {
+            continue;
+        };
+        let step = m.step.as_ref();
+        for (field, limit, value) in [
+            (
+                "max_abs_error_mm",
+                c.max_abs_error_mm,
+                Some(m.max_abs_error_mm),
+            ),
+            (
+                "mean_abs_error_mm",
+                c.mean_abs_error_mm,
+                Some(m.mean_abs_error_mm),
+            ),
+            ("std_error_mm", c.std_error_mm, Some(m.std_error_mm)),
+            ("rmse_mm", c.rmse_mm, Some(m.rmse_mm)),
+            (
+                "overshoot_percent",
+                c.overshoot_percent,
+                step.map(|s| s.overshoot_percent),
+            ),
+            (
+                "settling_time_s",
+                c.settling_time_s,
+                step.and_then(|s| s.settling_time_s),
+            ),
+        ] {
+            check(format!("{cyl}.{field}"), limit, value);
+        }
+    }
+    let cc = &scenario.can_criteria;
+    let as_f = |x: Option<u64>| x.map(|v| v as f64);
+    check(
+        "can.deadline_misses".into(),
+        as_f(cc.deadline_misses),
+        Some(can.deadline_misses as f64),
+    );
+    check(
+        "can.bad_frames".into(),
+        as_f(cc.bad_frames),
+        Some(can.bad_frames.total() as f64),
+    );
+    check(
+        "can.alive_gaps".into(),
+        as_f(cc.alive_gaps),
+        Some(can.alive_gaps as f64),
+    );
+    out
+}
+
+/// The report's file name.
+pub const REPORT_FILE: &str = "report.json";
+/// The JUnit file's name.
+pub const JUNIT_FILE: &str = "junit.xml";
+
+/// Writes `report.json` and `junit.xml` into `dir`.
+pub fn write(report: &Report, dir: &Path) -> Result<(), RecordError> {
+    let io = |path: PathBuf| move |source| RecordError::Io { path, source };
+    let path = dir.join(REPORT_FILE);
+    let mut json = serde_json::to_string_pretty(report).unwrap_or_default();
+    json.push('\n');
+    std::fs::write(&path, json).map_err(io(path.clone()))?;
+    let path = dir.join(JUNIT_FILE);
+    std::fs::write(&path, junit(report)).map_err(io(path.clone()))?;
+    Ok(())
+}
+
+fn xml_escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+/// The JUnit XML text: one test case for the run, one per criterion.
+pub fn junit(report: &Report) -> String {
+    let suite = xml_escape(&report.scenario);
+    let run_ok = matches!(report.verdict, Verdict::Pass | Verdict::Fail);
+    let failures = report.criteria.iter().filter(|c| !c.passed).count() + usize::from(!run_ok);
+    let mut x = format!(
+        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<testsuites>\n<testsuite name=\"{suite}\" tests=\"{}\" failures=\"{failures}\" time=\"{:.3}\">\n",
+        report.criteria.len() + 1,
+        report.wall_time_s
+    );
+    x.push_str(&format!("  <testcase classname=\"{suite}\" name=\"run\">"));
+    if !run_ok {
+        x.push_str(&format!(
+            "<failure message=\"{}\">{}</failure>",
+            report.verdict.as_str(),
+            xml_escape(&report.reason)
+        ));
+    }
+    x.push_str("</testcase>\n");
+    for c in &report.criteria {
+        x.push_str(&format!(
+            "  <testcase classname=\"{suite}\" name=\"{}\">",
+            xml_escape(&c.name)
+        ));
+        if !c.passed {
+            let v = c.value.map_or("none".to_string(), |v| format!("{v:.4}"));
+            x.push_str(&format!(
+                "<failure message=\"{v} &gt; {}\">value {v}, limit {}</failure>",
+                c.limit, c.limit
+            ));
+        }
+        x.push_str("</testcase>\n");
+    }
+    x.push_str("</testsuite>\n</testsuites>\n");
+    x
+}
+
+/// The terminal summary.
+pub fn summary(report: &Report) -> String {
+    let mut s = format!(
+        "scenario {}  verdict {}  ({})\n  sim {:.3} s in {:.3} s wall: {:.1}x real time; seed {}\n",
+        report.scenario,
+        report.verdict.as_str().to_uppercase(),
+        report.reason,
+        report.sim_time_s,
+        report.wall_time_s,
+        report.realtime_factor,
+        report.seed
+    );
+    s.push_str("  cylinder   max|e| mm  mean|e| mm   std mm   rmse mm\n");
+    for (name, c) in &report.cylinders {
+        let m = &c.metrics;
+        s.push_str(&format!(
+            "  {name:<9} {:>10.3} {:>11.3} {:>8.3} {:>9.3}\n",
+            m.max_abs_error_mm, m.mean_abs_error_mm, m.std_error_mm, m.rmse_mm
+        ));
+    }
+    let c = &report.can;
+    s.push_str(&format!(
+        "  can: {} frames, load {:.1} %, deadline misses {}, bad frames {}, latency p50/p99/max {:.0}/{:.0}/{:.0} us\n",
+        c.frames_total,
+        c.bus_load_percent,
+        c.deadline_misses,
+        c.bad_frames.total(),
+        c.latency_us.p50,
+        c.latency_us.p99,
+        c.latency_us.max
+    ));
+    if !report.criteria.is_empty() {
+        s.push_str("  criterion                         value      limit  result\n");
+        for k in &report.criteria {
+            let v = k.value.map_or("-".to_string(), |v| format!("{v:.3}"));
+            s.push_str(&format!(
+                "  {:<30} {:>9} {:>10.3}  {}\n",
+                k.name,
+                v,
+                k.limit,
+                if k.passed { "pass" } else { "FAIL" }
+            ));
+        }
+    }
+    s.push_str(&format!("  run directory: {}\n", report.out_dir.display()));
+    s
+}

@@ -1,0 +1,607 @@
+//! The lockstep runner: one loop, virtual time, the controller in another process.
+//!
+//! # The tick protocol
+//!
+//! The runner hosts the virtual bus itself ([`Host`]: broker and participant in one,
+//! driven from this thread), so a frame reaches the controller in one socket hop each
+//! way. Before tick 0 it spawns the controller and waits, up to the start-up timeout,
+//! for its first `Ctrl_Heartbeat`. Then, for tick `k = 0 .. N-1`:
+//!
+//! 1. the bus clock is set to `k * period` (virtual time: every frame of the tick is
+//!    stamped from it plus its modelled wire time, so logs repeat bit for bit);
+//! 2. the plant's frames go out, `Sync` first (tick `k`, period), then `Plant_Status`,
+//!    each cylinder's `Motion` and `Pressure` (from `plant.outputs()`, the sensor view),
+//!    then the reference of tick `k` (`Ref` + `RefDyn`, or `Ref_All` with three
+//!    cylinders);
+//! 3. the runner waits, up to the response timeout on the wall clock, for the
+//!    controller's `Valve_Cmd`, decoded through the DBC with its CRC, length and ranges
+//!    checked. Everything else the controller sends on the way is logged and checked
+//!    (heartbeats feed the watchdog; bad frames are counted, never fatal). No command
+//!    in time is a *deadline miss*: the last command is held and the miss counted;
+//! 4. the command answering tick `k` is applied from tick `k + command_delay_ticks`
+//!    (default 1, as on the bench: a command computed from tick k's sensors reaches the
+//!    valve for the next period); the plant steps one period with it and the load
+//!    disturbance at `k * period`.
+//!
+//! **The controller's side of the contract** (see `docs/scenario.md`): join the bus,
+//! send a `Ctrl_Heartbeat`, then on each tick, once it has that tick's `Sync`, sensors
+//! and reference, send its frames for the tick with `Valve_Cmd` *last* (a heartbeat at
+//! least every 20 ms goes before it). Frames after `Valve_Cmd` arrive after the runner
+//! has moved the clock and would be stamped in the next tick.
+//!
+//! # Supervision and the safe state
+//!
+//! Every tick the controller process is polled (`try_wait`); an exit or a signal ends
+//! the run at once with the verdict `controller_fault`, the logs complete up to that
+//! tick. `max_consecutive_misses` misses in a row, or no heartbeat for
+//! `heartbeat_timeout_s` of virtual time, trips the safe state: valves centred,
+//! `Plant_Status` in mode `SafeState` with `safe_state` and `ctrl_timeout` set, an event
+//! in the report; the run then holds the safe state for 0.1 s of virtual time (no longer
+//! waiting for the controller) so the log shows it, and ends as `controller_fault`.
+//! SIGINT/SIGTERM end the run as `aborted`. In every case the controller's process
+//! group is stopped and reaped, and the recorders are flushed.
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use bench_can::protocol::{
+    AliveMonitor, BenchMessage, BusProfile, Cylinder, DecodedFrame, Encoder, HeartbeatMsg,
+    MotionMsg, PlantFaults, PlantMode, PlantStatusMsg, PressureMsg, Protocol, ProtocolError,
+    ReferenceMsg, SyncMsg, ValveCmdMsg,
+};
+use bench_can::virtual_bus::{Host, HostConfig, fresh_name};
+use bench_can::wire_model::WireConfig;
+use bench_can::{BusError, CanBus, OpenError, Received};
+use plant_models::StepError;
+
+use crate::metrics::{Latency, TrackingRecorder};
+use crate::record::{CylinderRow, RecordError, Recorder};
+use crate::report::{BadFrames, CanReport, CylinderReport, FaultEvent, Report, Verdict};
+use crate::scenario::Prepared;
+use crate::supervise::{ControllerSpec, Ended, SuperviseError, Supervised};
+
+/// Why a run could not be carried out at all (as opposed to a run that ended badly,
+/// which is a [`Report`] with its verdict).
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The virtual bus could not be hosted.
+    #[error("cannot host the bus: {0}")]
+    Bus(#[from] OpenError),
+    /// The bus failed during the run.
+    #[error("bus failure: {0}")]
+    BusIo(#[from] BusError),
+    /// A recorder failed.
+    #[error("cannot record: {0}")]
+    Record(#[from] RecordError),
+    /// The controller could not be started.
+    #[error(transparent)]
+    Supervise(#[from] SuperviseError),
+    /// A frame could not be encoded (a bug: the harness's own values are in range).
+    #[error("cannot encode a frame: {0}")]
+    Encode(#[from] ProtocolError),
+    /// The plant refused a step.
+    #[error("plant step failed: {0}")]
+    Plant(#[from] StepError),
+}
+
+/// Virtual time the safe state is held (and logged) before the run ends, s.
+const SAFE_STATE_HOLD_S: f64 = 0.1;
+/// Events of one kind kept in the report (the counts are always complete).
+const MAX_EVENTS_PER_KIND: usize = 50;
+/// How long a controller told `Finished` has to exit by itself before it is stopped.
+const FINISH_WAIT: Duration = Duration::from_millis(500);
+/// Grace the controller gets between SIGTERM and SIGKILL.
+const STOP_GRACE: Duration = Duration::from_millis(1000);
+
+/// Options of one run that are not in the scenario.
+#[derive(Debug, Default)]
+pub struct RunOptions<'a> {
+    /// Set by a signal handler: stop and report `aborted`.
+    pub stop: Option<&'a AtomicBool>,
+}
+
+struct Counters {
+    deadline_misses: u64,
+    consecutive_misses: u32,
+    frames_from_controller: u64,
+    bad: BadFrames,
+    latency_us: Vec<f64>,
+    alive: AliveMonitor,
+    events: Vec<FaultEvent>,
+}
+
+impl Counters {
+    fn event(&mut self, t_s: f64, kind: &str, detail: String) {
+        let same = self.events.iter().filter(|e| e.kind == kind).count();
+        if same < MAX_EVENTS_PER_KIND {
+            self.events.push(FaultEvent {
+                t_s,
+                kind: kind.to_string(),
+                detail,
+            });
+        }
+    }
+
+    /// Checks one frame from the controller; returns it if it decoded.
+    fn check(&mut self, protocol: &Protocol, rx: &Received, t: f64) -> Option<DecodedFrame> {
+        self.frames_from_controller += 1;
+        match protocol.decode(&rx.frame) {
+            Ok(d) => {
+                if matches!(
+                    d.message,
+                    BenchMessage::ValveCmd(_) | BenchMessage::Heartbeat(_) | BenchMessage::EStop(_)
+                ) {
+                    if self.alive.observe(&d).is_error() {
+                        self.bad.alive_gaps += 1;
+                    }
+                    Some(d)
+                } else {
+                    self.bad.unexpected += 1;
+                    self.event(
+                        t,
+                        "unexpected_frame",
+                        format!("{} from the controller", d.kind().dbc_name()),
+                    );
+                    None
+                }
+            }
+            Err(e) => {
+                let kind = match e {
+                    ProtocolError::UnknownId { .. } => {
+                        self.bad.unknown_id += 1;
+                        "unknown_id"
+                    }
+                    ProtocolError::WrongLength { .. }
+                    | ProtocolError::WrongFormat { .. }
+                    | ProtocolError::NotDataFrame { .. } => {
+                        self.bad.wrong_dlc += 1;
+                        "wrong_dlc"
+                    }
+                    ProtocolError::CrcMismatch { .. } => {
+                        self.bad.crc_errors += 1;
+                        "crc_error"
+                    }
+                    _ => {
+                        self.bad.out_of_range += 1;
+                        "out_of_range"
+                    }
+                };
+                self.event(t, kind, e.to_string());
+                None
+            }
+        }
+    }
+}
+
+/// How the run loop ended.
+enum End {
+    Completed,
+    Aborted,
+    ControllerFault(String),
+}
+
+/// Runs a prepared scenario in lockstep; writes the logs into `prepared.out_dir` and
+/// returns the report (also for runs that ended badly). The report is not written here
+/// (see [`crate::report::write`]).
+pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunError> {
+    let sc = &prepared.scenario.file;
+    let protocol = Protocol::bench();
+    let (name, interface) = match sc.bus.strip_prefix("virtual:") {
+        Some("") | None => (fresh_name("hil-run"), "vbus".to_string()),
+        Some(n) => (n.to_string(), n.to_string()),
+    };
+    let bus = format!("virtual:{name}");
+    let (bitrate, data_bitrate) = protocol.bitrates();
+    let mut host = Host::bind(
+        &name,
+        HostConfig {
+            virtual_time: true,
+            wire: WireConfig {
+                bitrate,
+                data_bitrate,
+            },
+            ..HostConfig::default()
+        },
+    )?;
+    host.set_recv_own(true)?;
+    let names: Vec<String> = prepared.cylinders.iter().map(|c| c.name.clone()).collect();
+    let mut rec = Recorder::create(&prepared.out_dir, &interface, &names)?;
+    let spec = ControllerSpec {
+        argv: prepared
+            .controller_argv
+            .iter()
+            .map(|a| a.replace("{bus}", &bus))
+            .collect(),
+        env: sc.controller.env.clone(),
+        cwd: prepared.controller_cwd.clone(),
+    };
+    let mut ctrl = Supervised::spawn(&spec, &prepared.out_dir)?;
+    let stop = || opts.stop.is_some_and(|s| s.load(Ordering::Relaxed));
+
+    let period = sc.period;
+    let period_ns = (period * 1e9).round() as u64;
+    let ticks = prepared.scenario.ticks();
+    let profile = if prepared
+        .cylinders
+        .iter()
+        .all(|c| c.cylinder == Cylinder::Bucket)
+    {
+        BusProfile::BucketOnly
+    } else {
+        BusProfile::ThreeCylinders
+    };
+    let mut enc = Encoder::new(protocol);
+    let mut counters = Counters {
+        deadline_misses: 0,
+        consecutive_misses: 0,
+        frames_from_controller: 0,
+        bad: BadFrames::default(),
+        latency_us: Vec::with_capacity(ticks as usize),
+        alive: AliveMonitor::new(),
+        events: Vec::new(),
+    };
+    let mut trackers: Vec<TrackingRecorder> =
+        vec![TrackingRecorder::default(); prepared.cylinders.len()];
+    let wall_start = Instant::now();
+
+    // Start-up: the first heartbeat, within the start-up timeout.
+    let mut end = startup(
+        &mut host,
+        &mut ctrl,
+        &mut rec,
+        &mut counters,
+        protocol,
+        Duration::from_secs_f64(sc.controller.startup_timeout_s),
+        &stop,
+    )?;
+
+    let response = Duration::from_secs_f64(sc.controller.response_timeout_s);
+    let delay = sc.controller.command_delay_ticks as usize;
+    let mut pipeline: VecDeque<ValveCmdMsg> =
+        std::iter::repeat_n(ValveCmdMsg::default(), delay).collect();
+    let mut last_cmd = ValveCmdMsg::default();
+    let mut last_heartbeat_tick: u64 = 0;
+    let mut safe_since: Option<u64> = None;
+    let n_inputs = prepared.plant.ports().inputs().len();
+    let mut inputs = vec![0.0; n_inputs];
+    let mut rows = vec![CylinderRow::default(); prepared.cylinders.len()];
+    let tick_loop_start = Instant::now();
+    let mut k: u64 = 0;
+    while end.is_none() && k < ticks {
+        if stop() {
+            end = Some(End::Aborted);
+            break;
+        }
+        if let Some(e) = ctrl.poll() {
+            let what = format!("controller {e} at tick {k}");
+            counters.event(k as f64 * period, "controller_exit", what.clone());
+            end = Some(End::ControllerFault(what));
+            break;
+        }
+        let t = k as f64 * period;
+        host.set_virtual_time(k * period_ns);
+        let safe = safe_since.is_some();
+
+        // 1. The plant's frames for tick k.
+        let status = PlantStatusMsg {
+            mode: if safe {
+                PlantMode::SafeState
+            } else {
+                PlantMode::Running
+            },
+            faults: PlantFaults {
+                ctrl_timeout: safe,
+                ctrl_crc: counters.bad.crc_errors > 0,
+                ..PlantFaults::default()
+            },
+            safe_state: safe,
+            estop: false,
+        };
+        let sync_sent = Instant::now();
+        host.send(
+            &enc.encode(&BenchMessage::Sync(SyncMsg {
+                tick: k as u32,
+                period,
+            }))?
+            .frame,
+        )?;
+        host.send(&enc.encode(&BenchMessage::PlantStatus(status))?.frame)?;
+        let out = prepared.plant.outputs();
+        let get = |i: Option<usize>| i.map_or(0.0, |i| out[i]);
+        let mut refs = [ReferenceMsg::default(); 3];
+        for c in &prepared.cylinders {
+            let motion = MotionMsg {
+                position: out[c.position],
+                velocity: get(c.velocity),
+                force: get(c.load_force),
+            };
+            let pressure = PressureMsg {
+                cap: get(c.pressure_cap),
+                rod: get(c.pressure_rod),
+                spool: get(c.spool),
+            };
+            host.send(&enc.encode(&BenchMessage::Motion(c.cylinder, motion))?.frame)?;
+            host.send(
+                &enc.encode(&BenchMessage::Pressure(c.cylinder, pressure))?
+                    .frame,
+            )?;
+            refs[c.cylinder.index()] = c.reference.sample(t);
+        }
+        match profile {
+            BusProfile::BucketOnly => {
+                for f in enc.encode_reference(Cylinder::Bucket, &refs[0])? {
+                    host.send(&f.frame)?;
+                }
+            }
+            BusProfile::ThreeCylinders => {
+                host.send(&enc.encode(&BenchMessage::RefAll(refs))?.frame)?;
+            }
+        }
+
+        // 2. The controller's answer (not waited for in the safe state).
+        let deadline = if safe {
+            sync_sent
+        } else {
+            sync_sent + response
+        };
+        let mut answer = None;
+        while let Some(rx) = host.recv(Some(deadline))? {
+            rec.frame(&rx)?;
+            if rx.own {
+                continue;
+            }
+            match counters.check(protocol, &rx, t).map(|d| d.message) {
+                Some(BenchMessage::ValveCmd(cmd)) => {
+                    answer = Some(cmd);
+                    if !safe {
+                        counters
+                            .latency_us
+                            .push(sync_sent.elapsed().as_secs_f64() * 1e6);
+                        break;
+                    }
+                }
+                Some(BenchMessage::Heartbeat(_)) => last_heartbeat_tick = k,
+                _ => {}
+            }
+        }
+        if !safe {
+            match answer {
+                Some(cmd) => {
+                    last_cmd = cmd;
+                    counters.consecutive_misses = 0;
+                }
+                None => {
+                    counters.deadline_misses += 1;
+                    counters.consecutive_misses += 1;
+                    counters.event(
+                        t,
+                        "deadline_miss",
+                        format!("no Valve_Cmd for tick {k} within {response:?}"),
+                    );
+                }
+            }
+            let silent = (k - last_heartbeat_tick) as f64 * period;
+            let why = if counters.consecutive_misses >= sc.controller.max_consecutive_misses {
+                Some(format!(
+                    "{} consecutive deadline misses",
+                    counters.consecutive_misses
+                ))
+            } else if silent > sc.controller.heartbeat_timeout_s + 1e-12 {
+                Some(format!("no heartbeat for {silent:.3} s"))
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                counters.event(t, "safe_state", format!("watchdog: {why}; valves centred"));
+                safe_since = Some(k);
+            }
+        } else if safe_since.is_some_and(|s| (k - s) as f64 * period >= SAFE_STATE_HOLD_S) {
+            end = Some(End::ControllerFault(
+                "safe state: the controller went silent".into(),
+            ));
+            break;
+        }
+
+        // 3. The command that drives this step.
+        pipeline.push_back(last_cmd);
+        let mut applied = pipeline.pop_front().unwrap_or_default();
+        if safe_since.is_some() {
+            applied = ValveCmdMsg::default();
+        }
+        inputs.iter_mut().for_each(|x| *x = 0.0);
+        let truth = prepared.plant.true_outputs();
+        for (i, c) in prepared.cylinders.iter().enumerate() {
+            let j = c.cylinder.index();
+            let u = if applied.enable[j] {
+                applied.volts[j]
+            } else {
+                0.0
+            };
+            let load = c.disturbance.as_ref().map_or(0.0, |d| d.force(t));
+            inputs[c.valve_command] = u;
+            if let Some(f) = c.external_force {
+                inputs[f] = load;
+            }
+            let tv = |i: Option<usize>| i.map_or(0.0, |i| truth[i]);
+            rows[i] = CylinderRow {
+                reference: refs[j].position,
+                position: truth[c.position],
+                velocity: tv(c.velocity),
+                pressure_cap: tv(c.pressure_cap),
+                pressure_rod: tv(c.pressure_rod),
+                command: u,
+                disturbance: load,
+            };
+            trackers[i].push(t, refs[j].position, truth[c.position], u);
+        }
+        rec.signals(t, safe_since.is_some(), &rows)?;
+        prepared.plant.step(period, &inputs)?;
+        k += 1;
+    }
+    let loop_wall = tick_loop_start.elapsed().as_secs_f64();
+    let end = end.unwrap_or(End::Completed);
+
+    // The end: tell the controller, stop it, flush.
+    if matches!(end, End::Completed) {
+        host.set_virtual_time(k * period_ns);
+        let fin = PlantStatusMsg {
+            mode: PlantMode::Finished,
+            ..PlantStatusMsg::default()
+        };
+        host.send(&enc.encode(&BenchMessage::PlantStatus(fin))?.frame)?;
+        // Only our own echo: what the controller sends after the end is not part of the run.
+        while let Some(rx) = host.try_recv()? {
+            if rx.own {
+                rec.frame(&rx)?;
+            }
+        }
+    }
+    let (ended, stopped_by_us) = match end {
+        // Told `Finished`: a polite controller leaves by itself.
+        End::Completed => ctrl.finish(FINISH_WAIT, STOP_GRACE),
+        _ => ctrl.stop(STOP_GRACE),
+    };
+    rec.flush()?;
+    let wall = wall_start.elapsed().as_secs_f64();
+    let sim = k as f64 * period;
+
+    let stats = host.stats();
+    let alive_lost: u64 = [
+        bench_can::protocol::MessageKind::ValveCmd,
+        bench_can::protocol::MessageKind::Heartbeat,
+    ]
+    .iter()
+    .filter_map(|kind| counters.alive.tracker(*kind))
+    .map(|t| t.stats().lost)
+    .sum();
+    let verdict_hint = match &end {
+        End::Completed => None,
+        End::Aborted => Some((Verdict::Aborted, "aborted by a signal".to_string())),
+        End::ControllerFault(why) => Some((Verdict::ControllerFault, why.clone())),
+    };
+    let cylinders = prepared
+        .cylinders
+        .iter()
+        .zip(&trackers)
+        .map(|(c, t)| {
+            (
+                c.name.clone(),
+                CylinderReport {
+                    metrics: t.metrics(c.reference.single_step()),
+                },
+            )
+        })
+        .collect();
+    let can = CanReport {
+        deadline_misses: counters.deadline_misses,
+        frames_lost: alive_lost + stats.dropped,
+        crc_errors: counters.bad.crc_errors,
+        bus_load_percent: stats.load_percent(),
+        latency_us: Latency::from_samples(&counters.latency_us),
+        frames_total: rec.frames(),
+        frames_from_controller: counters.frames_from_controller,
+        alive_gaps: counters.bad.alive_gaps,
+        bad_frames: counters.bad.clone(),
+    };
+    let mut report = Report::new(
+        &prepared.scenario,
+        verdict_hint,
+        sim,
+        wall,
+        loop_wall,
+        cylinders,
+        can,
+        counters.events,
+    );
+    report.bus = bus;
+    report.controller = spec.argv.clone();
+    report.controller_pid = Some(ctrl.pid());
+    report.controller_end = Some(match ended {
+        Ended::Exited(c) => format!(
+            "exited with status {c}{}",
+            if stopped_by_us {
+                " (stopped by hil)"
+            } else {
+                ""
+            }
+        ),
+        Ended::Signalled(s) => format!(
+            "killed by signal {s}{}",
+            if stopped_by_us {
+                " (stopped by hil)"
+            } else {
+                ""
+            }
+        ),
+    });
+    report.out_dir = prepared.out_dir.clone();
+    Ok(report)
+}
+
+/// Waits for the controller's first heartbeat. `Some(end)` if the run ends here.
+fn startup(
+    host: &mut Host,
+    ctrl: &mut Supervised,
+    rec: &mut Recorder,
+    counters: &mut Counters,
+    protocol: &Protocol,
+    timeout: Duration,
+    stop: &dyn Fn() -> bool,
+) -> Result<Option<End>, RunError> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if stop() {
+            return Ok(Some(End::Aborted));
+        }
+        if let Some(e) = ctrl.poll() {
+            let what = format!("controller {e} before its first heartbeat");
+            counters.event(0.0, "controller_exit", what.clone());
+            return Ok(Some(End::ControllerFault(what)));
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            let what = format!("no heartbeat from the controller within {timeout:?} of its start");
+            counters.event(0.0, "no_heartbeat", what.clone());
+            return Ok(Some(End::ControllerFault(what)));
+        }
+        let wait = (now + Duration::from_millis(20)).min(deadline);
+        if let Some(rx) = host.recv(Some(wait))? {
+            rec.frame(&rx)?;
+            if rx.own {
+                continue;
+            }
+            if let Some(BenchMessage::Heartbeat(HeartbeatMsg { .. })) =
+                counters.check(protocol, &rx, 0.0).map(|d| d.message)
+            {
+                return Ok(None);
+            }
+        }
+    }
+}
+
+/// The run directory's default name: `runs/<scenario>-<UTC timestamp>`.
+pub fn default_out_dir(scenario: &str) -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    PathBuf::from("runs").join(format!(
+        "{scenario}-{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    ))
+}

@@ -1,0 +1,701 @@
+//! Scenario files: what to run, against what, and what counts as a pass.
+//!
+//! A scenario is TOML (schema: `docs/scenario.md`), read with the same machinery the
+//! plants use for their parameter files ([`plant_models::ParamDoc`]): every struct
+//! denies unknown fields, and every error names the file, the line and the dotted field,
+//! `fixtures/bad/scenarios/negative_period.toml:4: period: must be > 0, got -0.002`.
+//!
+//! Checking happens in two stages, both before anything is spawned:
+//!
+//! 1. [`Scenario::load`]: syntax, types, unknown and missing fields, values (period > 0,
+//!    duration > 0, timeouts > 0, finite reference parameters), the mode (`realtime` is
+//!    accepted by the schema and refused as not yet implemented).
+//! 2. [`Scenario::prepare`]: the things that need the world — the plant is built from the
+//!    registry with its parameter file, the wiring is checked (every referenced cylinder
+//!    has its ports on the plant and its frames in the bench protocol), each reference
+//!    stays inside the plant's declared `<cyl>.position` range over the whole run, the
+//!    controller's program exists (resolved through `PATH` like a shell), and the output
+//!    directory can be written.
+//!
+//! Why refuse early: a HIL run that fails after 40 minutes because of a typo in a field
+//! name, or one that silently ignores a misspelt criterion and passes, is worse than no
+//! run. A CI job should get exit 2 and a line it can click.
+
+pub mod signal;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use bench_can::protocol::Cylinder;
+use plant_models::config::{FieldError, Validator};
+use plant_models::{ConfigError, ParamDoc, Plant, Registry, RegistryError};
+
+pub use signal::{Disturbance, Reference, Sample, StepPoint};
+
+/// Why a scenario cannot run. Every variant is the user's input (exit 2).
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// A field of the scenario file: `FILE:LINE: FIELD: MESSAGE`.
+    #[error(transparent)]
+    Field(#[from] ConfigError),
+    /// The plant could not be built (unknown plant, bad parameter file or override).
+    #[error("{file}: plant: {source}")]
+    Plant {
+        /// The scenario file.
+        file: String,
+        /// What the registry said (its parameter errors name their own file and line).
+        source: RegistryError,
+    },
+    /// A command-line override is invalid.
+    #[error("{flag}: {message}")]
+    Flag {
+        /// The flag, e.g. `--duration`.
+        flag: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+    /// The output directory cannot be created or written.
+    #[error("output directory {}: cannot be written: {message}", path.display())]
+    OutputDir {
+        /// The directory.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+}
+
+/// How time advances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// Virtual time: each tick waits for the controller; reproducible, faster than real time.
+    Lockstep,
+    /// Wall-clock pacing (not yet implemented: refused at load).
+    Realtime,
+}
+
+impl Mode {
+    /// The name in files and reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Lockstep => "lockstep",
+            Mode::Realtime => "realtime",
+        }
+    }
+}
+
+/// `[plant]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSection {
+    /// Registry name, e.g. `bench_cylinder`.
+    pub name: String,
+    /// Parameter file, relative to the scenario file; absent: the built-in defaults.
+    #[serde(default)]
+    pub params: Option<PathBuf>,
+    /// `path.to.param = value` overrides applied on top of the file.
+    #[serde(default)]
+    pub overrides: Vec<String>,
+}
+
+fn default_startup() -> f64 {
+    10.0
+}
+fn default_response() -> f64 {
+    0.5
+}
+fn default_delay() -> u32 {
+    1
+}
+fn default_misses() -> u32 {
+    10
+}
+fn default_hb_timeout() -> f64 {
+    0.1
+}
+
+/// `[controller]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSection {
+    /// argv; `{bus}` in any element is replaced by the bus string.
+    pub command: Vec<String>,
+    /// Extra environment variables.
+    #[serde(default)]
+    pub env: BTreeMap<String, String>,
+    /// Working directory, relative to the scenario file (default: hil's own).
+    #[serde(default)]
+    pub cwd: Option<PathBuf>,
+    /// Wall-clock time allowed from spawn to the first `Ctrl_Heartbeat`, s.
+    #[serde(default = "default_startup")]
+    pub startup_timeout_s: f64,
+    /// Wall-clock time the runner waits for each tick's `Valve_Cmd`, s.
+    #[serde(default = "default_response")]
+    pub response_timeout_s: f64,
+    /// Ticks between the tick a command answers and the first step it drives (default 1:
+    /// the command computed from tick k's sensors applies from tick k+1).
+    #[serde(default = "default_delay")]
+    pub command_delay_ticks: u32,
+    /// Consecutive deadline misses that put the plant in its safe state.
+    #[serde(default = "default_misses")]
+    pub max_consecutive_misses: u32,
+    /// Virtual time without a heartbeat that puts the plant in its safe state, s.
+    #[serde(default = "default_hb_timeout")]
+    pub heartbeat_timeout_s: f64,
+}
+
+/// `[criteria.<cylinder>]`: limits on the tracking error, mm (absent: not checked).
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CylinderCriteria {
+    /// Limit on max |e|.
+    pub max_abs_error_mm: Option<f64>,
+    /// Limit on mean |e|.
+    pub mean_abs_error_mm: Option<f64>,
+    /// Limit on the standard deviation of |e| (the paper's sigma_e).
+    pub std_error_mm: Option<f64>,
+    /// Limit on the RMS error.
+    pub rmse_mm: Option<f64>,
+    /// Limit on the overshoot of a step, % of the step.
+    pub overshoot_percent: Option<f64>,
+    /// Limit on the 2 % settling time of a step, s after the step.
+    pub settling_time_s: Option<f64>,
+}
+
+/// `[criteria.can]`: limits on the bus and the controller's timing.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CanCriteria {
+    /// Most deadline misses allowed.
+    pub deadline_misses: Option<u64>,
+    /// Most bad frames (unknown id, wrong length, CRC, out of range) allowed.
+    pub bad_frames: Option<u64>,
+    /// Most alive-counter gaps in the controller's frames allowed.
+    pub alive_gaps: Option<u64>,
+}
+
+/// The scenario file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// Scenario name (output directory, reports).
+    pub name: String,
+    /// Optional free text.
+    #[serde(default)]
+    pub description: Option<String>,
+    /// `[plant]`.
+    pub plant: PlantSection,
+    /// Bus string: `virtual:` (a fresh private bus per run) or `virtual:NAME`.
+    #[serde(default = "default_bus")]
+    pub bus: String,
+    /// `lockstep` (default) or `realtime`.
+    #[serde(default = "default_mode")]
+    pub mode: Mode,
+    /// Control period, s.
+    #[serde(default = "default_period")]
+    pub period: f64,
+    /// Simulated time, s.
+    pub duration: f64,
+    /// Seed of everything random (plant sensor noise).
+    #[serde(default)]
+    pub seed: u64,
+    /// `[controller]`.
+    pub controller: ControllerSection,
+    /// `[reference.<cylinder>]`.
+    pub reference: BTreeMap<String, Reference>,
+    /// `[disturbance.<cylinder>]`.
+    #[serde(default)]
+    pub disturbance: BTreeMap<String, Disturbance>,
+    /// `[criteria.<cylinder>]` and `[criteria.can]`.
+    #[serde(default)]
+    pub criteria: BTreeMap<String, toml::Table>,
+}
+
+fn default_bus() -> String {
+    "virtual:".to_string()
+}
+fn default_mode() -> Mode {
+    Mode::Lockstep
+}
+fn default_period() -> f64 {
+    0.002
+}
+
+/// Command-line overrides of `hil run`.
+#[derive(Debug, Clone, Default)]
+pub struct Overrides {
+    /// `--controller CMD` (split on whitespace).
+    pub controller: Option<String>,
+    /// `--bus BUS`.
+    pub bus: Option<String>,
+    /// `--seed N`.
+    pub seed: Option<u64>,
+    /// `--duration S`.
+    pub duration: Option<f64>,
+}
+
+/// A loaded, checked scenario.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// The file it came from, as given.
+    pub path: PathBuf,
+    /// The file's parsed fields (with overrides applied).
+    pub file: ScenarioFile,
+    /// Per-cylinder criteria.
+    pub cylinder_criteria: BTreeMap<String, CylinderCriteria>,
+    /// Bus criteria.
+    pub can_criteria: CanCriteria,
+    doc: ParamDoc,
+}
+
+/// One cylinder of the run: its protocol identity and plant ports.
+#[derive(Debug, Clone)]
+pub struct CylinderWiring {
+    /// Name in the scenario and the plant (`bucket`).
+    pub name: String,
+    /// Which cylinder's frames carry it.
+    pub cylinder: Cylinder,
+    /// The reference.
+    pub reference: Reference,
+    /// The load disturbance, if any.
+    pub disturbance: Option<Disturbance>,
+    /// Input index of `<cyl>.valve_command`.
+    pub valve_command: usize,
+    /// Input index of `<cyl>.external_force`, if the plant has it.
+    pub external_force: Option<usize>,
+    /// Output index of `<cyl>.position`.
+    pub position: usize,
+    /// Output indices of velocity, cap and rod pressure, load force, spool (if present).
+    pub velocity: Option<usize>,
+    /// `<cyl>.pressure_cap`.
+    pub pressure_cap: Option<usize>,
+    /// `<cyl>.pressure_rod`.
+    pub pressure_rod: Option<usize>,
+    /// `<cyl>.load_force`.
+    pub load_force: Option<usize>,
+    /// `<cyl>.spool_position`.
+    pub spool: Option<usize>,
+}
+
+/// A scenario ready to run: plant built, wiring checked, controller resolved.
+pub struct Prepared {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// The plant, reset and seeded.
+    pub plant: Box<dyn Plant>,
+    /// The cylinders, in bus order (bucket, arm, boom).
+    pub cylinders: Vec<CylinderWiring>,
+    /// The controller's argv with `{bus}` still in it; `argv[0]` resolved to a path.
+    pub controller_argv: Vec<String>,
+    /// The controller's working directory.
+    pub controller_cwd: Option<PathBuf>,
+    /// The output directory (created, writable).
+    pub out_dir: PathBuf,
+}
+
+impl std::fmt::Debug for Prepared {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Prepared")
+            .field("scenario", &self.scenario.file.name)
+            .field("cylinders", &self.cylinders)
+            .field("controller_argv", &self.controller_argv)
+            .field("out_dir", &self.out_dir)
+            .finish()
+    }
+}
+
+impl Scenario {
+    /// Reads, parses and checks a scenario file (stage 1).
+    pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        let doc = ParamDoc::from_file(path).map_err(|mut e| {
+            e.message = e.message.replace("parameter file", "scenario file");
+            e
+        })?;
+        let file: ScenarioFile = doc.deserialize().map_err(missing_field_path)?;
+        let mut v = Validator::new();
+        if file.name.trim().is_empty()
+            || file.name.contains('/')
+            || file.name.chars().any(char::is_whitespace)
+        {
+            v.fail("name", "must be a non-empty name without spaces or `/`");
+        }
+        v.positive("period", file.period);
+        v.positive("duration", file.duration);
+        if file.period > 1.048_575 {
+            v.fail(
+                "period",
+                "must be at most 1.048575 s (the Sync frame's range)",
+            );
+        }
+        if file.mode == Mode::Realtime {
+            v.fail(
+                "mode",
+                "`realtime` is not yet implemented; this build runs `lockstep` only",
+            );
+        }
+        v.section("controller", |v| {
+            if file.controller.command.is_empty() || file.controller.command[0].is_empty() {
+                v.fail("command", "must name a program: [\"prog\", \"arg\", ...]");
+            }
+            v.positive("startup_timeout_s", file.controller.startup_timeout_s);
+            v.positive("response_timeout_s", file.controller.response_timeout_s);
+            v.positive("heartbeat_timeout_s", file.controller.heartbeat_timeout_s);
+            if file.controller.max_consecutive_misses == 0 {
+                v.fail("max_consecutive_misses", "must be >= 1");
+            }
+        });
+        if file.reference.is_empty() {
+            v.fail(
+                "reference",
+                "needs at least one cylinder, e.g. [reference.bucket]",
+            );
+        }
+        v.section("reference", |v| {
+            for (name, r) in &file.reference {
+                v.section(name, |v| r.validate(v));
+            }
+        });
+        v.section("disturbance", |v| {
+            for (name, d) in &file.disturbance {
+                if !file.reference.contains_key(name) {
+                    v.fail(
+                        name,
+                        format!("no [reference.{name}]: a disturbance needs a controlled cylinder"),
+                    );
+                }
+                v.section(name, |v| d.validate(v));
+            }
+        });
+        v.finish().map_err(|e| doc.field_error(e))?;
+
+        let mut cylinder_criteria = BTreeMap::new();
+        let mut can_criteria = CanCriteria::default();
+        for (key, table) in &file.criteria {
+            let value = toml::Value::Table(table.clone());
+            let fail = |m: String| {
+                doc.field_error(FieldError {
+                    field: format!("criteria.{key}"),
+                    message: m,
+                })
+            };
+            if key == "can" {
+                can_criteria = value
+                    .try_into()
+                    .map_err(|e: toml::de::Error| fail(e.message().to_string()))?;
+            } else {
+                if !file.reference.contains_key(key) {
+                    return Err(fail(format!(
+                        "no [reference.{key}]: criteria apply to controlled cylinders or `can`"
+                    ))
+                    .into());
+                }
+                let c: CylinderCriteria = value
+                    .try_into()
+                    .map_err(|e: toml::de::Error| fail(e.message().to_string()))?;
+                cylinder_criteria.insert(key.clone(), c);
+            }
+        }
+        Ok(Scenario {
+            path: path.to_path_buf(),
+            file,
+            cylinder_criteria,
+            can_criteria,
+            doc,
+        })
+    }
+
+    /// The scenario file's directory (relative paths inside it are relative to this).
+    pub fn dir(&self) -> PathBuf {
+        match self.path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        }
+    }
+
+    fn field(&self, field: &str, message: impl Into<String>) -> ScenarioError {
+        self.doc
+            .field_error(FieldError {
+                field: field.to_string(),
+                message: message.into(),
+            })
+            .into()
+    }
+
+    /// Applies command-line overrides, checking each.
+    pub fn apply(&mut self, o: &Overrides) -> Result<(), ScenarioError> {
+        if let Some(c) = &o.controller {
+            let argv: Vec<String> = c.split_whitespace().map(str::to_string).collect();
+            if argv.is_empty() {
+                return Err(ScenarioError::Flag {
+                    flag: "--controller",
+                    message: "must name a program".into(),
+                });
+            }
+            self.file.controller.command = argv;
+        }
+        if let Some(b) = &o.bus {
+            self.file.bus = b.clone();
+        }
+        if let Some(s) = o.seed {
+            self.file.seed = s;
+        }
+        if let Some(d) = o.duration {
+            if !(d.is_finite() && d > 0.0) {
+                return Err(ScenarioError::Flag {
+                    flag: "--duration",
+                    message: format!("must be > 0, got {d}"),
+                });
+            }
+            self.file.duration = d;
+        }
+        Ok(())
+    }
+
+    /// Number of control ticks: `round(duration / period)`, at least 1.
+    pub fn ticks(&self) -> u64 {
+        ((self.file.duration / self.file.period).round() as u64).max(1)
+    }
+
+    /// Stage 2: builds the plant, checks wiring, stroke, controller and output directory.
+    /// `controller_from_flag` says the command came from `--controller` (errors then name
+    /// the flag, not the file).
+    pub fn prepare(
+        self,
+        registry: &Registry,
+        out_dir: &Path,
+        controller_from_flag: bool,
+    ) -> Result<Prepared, ScenarioError> {
+        let file_name = self.path.display().to_string();
+        let params = self.file.plant.params.as_ref().map(|p| self.dir().join(p));
+        if let Some(p) = params.as_ref().filter(|p| !p.is_file()) {
+            return Err(self.field(
+                "plant.params",
+                format!("no such parameter file {}", p.display()),
+            ));
+        }
+        let mut plant = registry
+            .create_from_file(
+                &self.file.plant.name,
+                params.as_deref(),
+                &self.file.plant.overrides,
+            )
+            .map_err(|source| ScenarioError::Plant {
+                file: file_name.clone(),
+                source,
+            })?;
+        plant.reseed(self.file.seed);
+
+        let cylinders = self.wire(plant.as_ref())?;
+        self.check_bus()?;
+
+        let cwd = self
+            .file
+            .controller
+            .cwd
+            .as_ref()
+            .map(|c| self.dir().join(c));
+        if let Some(c) = cwd.as_ref().filter(|c| !c.is_dir()) {
+            return Err(self.field(
+                "controller.cwd",
+                format!("no such directory {}", c.display()),
+            ));
+        }
+        let mut argv = self.file.controller.command.clone();
+        match resolve_program(&argv[0], cwd.as_deref()) {
+            Some(p) => argv[0] = p.display().to_string(),
+            None => {
+                let msg = format!(
+                    "program `{}` not found (not a file, not beside hil, not on PATH) or not executable",
+                    argv[0]
+                );
+                return Err(if controller_from_flag {
+                    ScenarioError::Flag {
+                        flag: "--controller",
+                        message: msg,
+                    }
+                } else {
+                    self.field("controller.command", msg)
+                });
+            }
+        }
+        check_out_dir(out_dir)?;
+        Ok(Prepared {
+            cylinders,
+            plant,
+            controller_argv: argv,
+            controller_cwd: cwd,
+            out_dir: out_dir.to_path_buf(),
+            scenario: self,
+        })
+    }
+
+    fn check_bus(&self) -> Result<(), ScenarioError> {
+        let bus = &self.file.bus;
+        let ok = bus == "virtual:"
+            || bench_can::BusSpec::parse(bus).is_ok_and(|_| bus.starts_with("virtual:"));
+        if ok {
+            Ok(())
+        } else {
+            Err(self.field(
+                "bus",
+                format!(
+                    "`{bus}`: lockstep runs host their own virtual bus: use `virtual:` (a fresh \
+                     private bus) or `virtual:NAME`"
+                ),
+            ))
+        }
+    }
+
+    fn wire(&self, plant: &dyn Plant) -> Result<Vec<CylinderWiring>, ScenarioError> {
+        let ports = plant.ports();
+        let mut out = Vec::new();
+        for (name, reference) in &self.file.reference {
+            let field = format!("reference.{name}");
+            let Some(cylinder) = Cylinder::ALL
+                .into_iter()
+                .find(|c| c.name().eq_ignore_ascii_case(name))
+            else {
+                return Err(self.field(
+                    &field,
+                    format!("`{name}` is not a cylinder of the bench protocol (bucket, arm, boom)"),
+                ));
+            };
+            let input = |p: &str| ports.input_index(&format!("{name}.{p}"));
+            let output = |p: &str| ports.output_index(&format!("{name}.{p}"));
+            let (Some(valve_command), Some(position)) =
+                (input("valve_command"), output("position"))
+            else {
+                return Err(self.field(
+                    &field,
+                    format!(
+                        "plant `{}` has no ports {name}.valve_command and {name}.position; its ports: {}",
+                        self.file.plant.name,
+                        ports
+                            .inputs()
+                            .iter()
+                            .chain(ports.outputs())
+                            .map(|p| p.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ));
+            };
+            let disturbance = self.file.disturbance.get(name).cloned();
+            let external_force = input("external_force");
+            if disturbance.is_some() && external_force.is_none() {
+                return Err(self.field(
+                    &format!("disturbance.{name}"),
+                    format!(
+                        "plant `{}` has no input {name}.external_force",
+                        self.file.plant.name
+                    ),
+                ));
+            }
+            // The reference must stay inside the declared stroke for the whole run.
+            if let Some((lo, hi)) = ports.outputs()[position].range {
+                let period = self.file.period;
+                for k in 0..=self.ticks() {
+                    let t = k as f64 * period;
+                    let p = reference.sample(t).position;
+                    if !(lo..=hi).contains(&p) {
+                        return Err(self.field(
+                            &field,
+                            format!(
+                                "reaches {p:.4} m at t = {t:.3} s, outside {name}.position's range \
+                                 [{lo}, {hi}] m (the plant's stroke)"
+                            ),
+                        ));
+                    }
+                }
+            }
+            out.push(CylinderWiring {
+                name: name.clone(),
+                cylinder,
+                reference: reference.clone(),
+                disturbance,
+                valve_command,
+                external_force,
+                position,
+                velocity: output("velocity"),
+                pressure_cap: output("pressure_cap"),
+                pressure_rod: output("pressure_rod"),
+                load_force: output("load_force"),
+                spool: output("spool_position"),
+            });
+        }
+        out.sort_by_key(|c| c.cylinder);
+        Ok(out)
+    }
+}
+
+/// Sections of the file: a serde error placed on one of these is inside it.
+const SECTIONS: [&str; 5] = [
+    "plant",
+    "controller",
+    "reference",
+    "disturbance",
+    "criteria",
+];
+
+/// Serde reports a missing field at the span of the table that lacks it, which the
+/// span lookup names by that table (or, for the top level, by its first key): name
+/// the missing field itself, `plant.name` rather than `plant`.
+fn missing_field_path(mut e: ConfigError) -> ConfigError {
+    let missing = e
+        .message
+        .strip_prefix("missing field `")
+        .and_then(|r| r.split('`').next())
+        .map(str::to_string);
+    if let Some(m) = missing {
+        let top = e.field.split('.').next().unwrap_or("");
+        e.field = if SECTIONS.contains(&top) {
+            format!("{}.{m}", e.field)
+        } else {
+            m
+        };
+    }
+    e
+}
+
+/// Finds a program: a name with a `/` is a path (relative to `cwd`); a bare name is looked
+/// up first beside the running `hil` (so the `bench-controller` built with it is found on a
+/// fresh machine, in its matching version), then on `PATH` as a shell would. Only
+/// executable regular files count.
+pub fn resolve_program(program: &str, cwd: Option<&Path>) -> Option<PathBuf> {
+    use std::os::unix::fs::PermissionsExt;
+    let executable = |p: &Path| {
+        std::fs::metadata(p).is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+    };
+    if program.contains('/') {
+        let p = Path::new(program);
+        let full = match cwd {
+            Some(c) if p.is_relative() => c.join(p),
+            _ => p.to_path_buf(),
+        };
+        return executable(&full).then_some(full);
+    }
+    let beside = std::env::current_exe()
+        .ok()
+        .and_then(|exe| exe.parent().map(|d| d.join(program)));
+    if let Some(p) = beside.filter(|p| executable(p)) {
+        return Some(p);
+    }
+    std::env::split_paths(&std::env::var_os("PATH")?)
+        .map(|d| d.join(program))
+        .find(|p| executable(p))
+}
+
+/// Creates the output directory and proves it writable (a probe file).
+pub fn check_out_dir(dir: &Path) -> Result<(), ScenarioError> {
+    let fail = |e: std::io::Error| ScenarioError::OutputDir {
+        path: dir.to_path_buf(),
+        message: e.to_string(),
+    };
+    std::fs::create_dir_all(dir).map_err(fail)?;
+    let probe = dir.join(".hil-write-probe");
+    std::fs::write(&probe, b"").map_err(fail)?;
+    std::fs::remove_file(&probe).map_err(fail)?;
+    Ok(())
+}

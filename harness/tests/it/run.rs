@@ -1,0 +1,365 @@
+//! `hil run` end to end: the real binary, a real controller process (the `p_controller`
+//! example, which speaks only CAN), the virtual bus hosted by the runner.
+
+use std::path::Path;
+use std::time::Duration;
+
+use crate::common::{
+    self, Done, Running, p_controller_cmd, report, run_for, workspace, write_scenario,
+};
+
+const T: Duration = Duration::from_secs(120);
+
+fn step_scenario(dir: &Path, criteria: &str) -> std::path::PathBuf {
+    write_scenario(
+        dir,
+        "step",
+        "duration = 2.0",
+        "",
+        &format!(
+            "[reference.bucket]\nkind = \"step\"\nfrom = 0.05\nto = 0.15\nat = 0.2\n\n{criteria}"
+        ),
+    )
+}
+
+fn hil_run(scenario: &Path, out: &Path, controller: &str, extra: &[&str]) -> Done {
+    let mut args = vec![
+        "run",
+        scenario.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--controller",
+        controller,
+    ];
+    args.extend_from_slice(extra);
+    run_for(&args, T)
+}
+
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+#[test]
+fn bucket_step_passes_with_every_output_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = step_scenario(
+        tmp.path(),
+        "[criteria.bucket]\nmax_abs_error_mm = 101.0\nmean_abs_error_mm = 30.0\n\n[criteria.can]\ndeadline_misses = 0\nbad_frames = 0\n",
+    );
+    let out = tmp.path().join("run");
+    let d = hil_run(&sc, &out, &p_controller_cmd(""), &[]);
+    assert_eq!(
+        d.code,
+        Some(0),
+        "stdout:\n{}\nstderr:\n{}",
+        d.stdout,
+        d.stderr
+    );
+    for file in [
+        "report.json",
+        "junit.xml",
+        "signals.csv",
+        "bus.log",
+        "controller.stdout",
+        "controller.stderr",
+    ] {
+        assert!(out.join(file).is_file(), "{file} missing");
+    }
+    let r = report(&out);
+    assert_eq!(r["verdict"], "pass");
+    assert_eq!(r["schema_version"], "1.0");
+    assert_eq!(r["mode"], "lockstep");
+    assert_eq!(f(&r["sim_time_s"]), 2.0);
+    let b = &r["cylinders"]["bucket"];
+    let (max, mean) = (f(&b["max_abs_error_mm"]), f(&b["mean_abs_error_mm"]));
+    // The 100 mm step itself is the largest error; the P controller settles to it.
+    assert!((99.0..=100.5).contains(&max), "max |e| {max}");
+    assert!(mean > 1.0 && mean < 30.0, "mean |e| {mean}");
+    assert!(f(&b["step"]["steady_state_error_mm"]) < 1.0, "{b}");
+    assert_eq!(f(&r["can"]["deadline_misses"]), 0.0);
+    assert!(f(&r["can"]["bus_load_percent"]) > 30.0, "{}", r["can"]);
+    assert!(f(&r["can"]["latency_us"]["p99"]) > 0.0);
+    assert!(f(&r["realtime_factor"]) > 1.0);
+    assert_eq!(r["criteria"].as_array().unwrap().len(), 4);
+    // 1000 ticks: one CSV row each, Sync..RefDyn (6 frames) + Valve_Cmd per tick, plus
+    // heartbeats, the start-up heartbeat and the final Plant_Status.
+    let rows = std::fs::read_to_string(out.join("signals.csv"))
+        .unwrap()
+        .lines()
+        .count();
+    assert_eq!(rows, 1001);
+    let log = std::fs::read_to_string(out.join("bus.log")).unwrap();
+    assert_eq!(log.lines().count() as f64, f(&r["can"]["frames_total"]));
+    assert!(log.lines().filter(|l| l.contains(" 020#")).count() == 1000);
+    let junit = std::fs::read_to_string(out.join("junit.xml")).unwrap();
+    assert_eq!(junit.matches("<testcase").count(), 5);
+    assert!(!junit.contains("<failure"));
+    assert!(d.stdout.contains("verdict PASS"), "{}", d.stdout);
+    eprintln!(
+        "step: max {max:.2} mm, mean {mean:.2} mm, rtf {:.1}",
+        f(&r["realtime_factor"])
+    );
+}
+
+#[test]
+fn a_tight_criterion_fails_with_exit_1() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = step_scenario(
+        tmp.path(),
+        "[criteria.bucket]\nmean_abs_error_mm = 0.5\nmax_abs_error_mm = 200.0\n",
+    );
+    let out = tmp.path().join("run");
+    let d = hil_run(&sc, &out, &p_controller_cmd(""), &[]);
+    assert_eq!(d.code, Some(1), "{}", d.stderr);
+    let r = report(&out);
+    assert_eq!(r["verdict"], "fail");
+    let crit = r["criteria"].as_array().unwrap();
+    let mean = crit
+        .iter()
+        .find(|c| c["name"] == "bucket.mean_abs_error_mm")
+        .unwrap();
+    assert_eq!(mean["passed"], false);
+    assert_eq!(f(&mean["limit"]), 0.5);
+    assert!(
+        crit.iter()
+            .any(|c| c["name"] == "bucket.max_abs_error_mm" && c["passed"] == true)
+    );
+    let junit = std::fs::read_to_string(out.join("junit.xml")).unwrap();
+    assert_eq!(junit.matches("<failure").count(), 1, "{junit}");
+    assert!(d.stdout.contains("FAIL"), "{}", d.stdout);
+}
+
+#[test]
+fn a_controller_that_does_not_exist_is_invalid_input() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = step_scenario(tmp.path(), "");
+    let out = tmp.path().join("run");
+    let d = hil_run(&sc, &out, "no-such-controller --bus {bus}", &[]);
+    assert_eq!(d.code, Some(2), "{}", d.stderr);
+    assert!(
+        d.stderr.contains("--controller") && d.stderr.contains("no-such-controller"),
+        "{}",
+        d.stderr
+    );
+    // From the file: the field and its line.
+    let bad = workspace().join("fixtures/bad/scenarios/controller_not_found.toml");
+    let d = run_for(
+        &["run", bad.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        T,
+    );
+    assert_eq!(d.code, Some(2), "{}", d.stderr);
+    assert!(
+        d.stderr
+            .contains("controller_not_found.toml:8: controller.command"),
+        "{}",
+        d.stderr
+    );
+    assert!(!out.join("report.json").exists());
+}
+
+#[test]
+fn an_output_directory_that_cannot_be_written_is_invalid_input() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = step_scenario(tmp.path(), "");
+    let d = hil_run(
+        &sc,
+        Path::new("/proc/hil-cannot-write-here"),
+        &p_controller_cmd(""),
+        &[],
+    );
+    assert_eq!(d.code, Some(2), "{}", d.stderr);
+    assert!(
+        d.stderr
+            .contains("output directory /proc/hil-cannot-write-here"),
+        "{}",
+        d.stderr
+    );
+}
+
+#[test]
+fn a_controller_that_dies_mid_run_is_a_controller_fault_with_complete_logs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = step_scenario(tmp.path(), "[criteria.bucket]\nmax_abs_error_mm = 101.0\n");
+    let out = tmp.path().join("run");
+    let d = hil_run(&sc, &out, &p_controller_cmd("--die-after-ticks 300"), &[]);
+    assert_eq!(d.code, Some(3), "{}", d.stderr);
+    let r = report(&out);
+    assert_eq!(r["verdict"], "controller_fault");
+    assert!(
+        r["controller_end"]
+            .as_str()
+            .unwrap()
+            .contains("exited with status 1"),
+        "{}",
+        r["controller_end"]
+    );
+    assert!(
+        r["faults"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["kind"] == "controller_exit"),
+        "{}",
+        r["faults"]
+    );
+    // It answered 300 ticks; the run stops within a tick or two of its death (the exit
+    // is seen by try_wait at the next tick, or after one response timeout).
+    let sim = f(&r["sim_time_s"]);
+    assert!((0.598..0.62).contains(&sim), "sim {sim}");
+    let rows = std::fs::read_to_string(out.join("signals.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    assert_eq!(rows as f64, (sim / 0.002).round());
+    let log = std::fs::read_to_string(out.join("bus.log")).unwrap();
+    assert_eq!(log.lines().filter(|l| l.contains(" 020#")).count(), 300);
+    assert!(log.ends_with('\n'));
+    let stderr = std::fs::read_to_string(out.join("controller.stderr")).unwrap();
+    assert!(stderr.contains("dying after 300 ticks"), "{stderr}");
+}
+
+#[test]
+fn a_silent_controller_trips_the_safe_state() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A short response timeout keeps the test quick: 10 misses x 20 ms.
+    let sc = write_scenario(
+        tmp.path(),
+        "hang",
+        "duration = 2.0",
+        "response_timeout_s = 0.02",
+        "[reference.bucket]\nkind = \"step\"\nfrom = 0.05\nto = 0.15\nat = 0.1\n",
+    );
+    let out = tmp.path().join("run");
+    let d = hil_run(&sc, &out, &p_controller_cmd("--hang-after-ticks 100"), &[]);
+    assert_eq!(d.code, Some(3), "{}", d.stderr);
+    let r = report(&out);
+    assert_eq!(r["verdict"], "controller_fault");
+    let faults = r["faults"].as_array().unwrap();
+    let safe = faults
+        .iter()
+        .find(|e| e["kind"] == "safe_state")
+        .expect("safe_state event");
+    // Misses start at tick 100; the 10th (tick 109) trips it.
+    assert!((f(&safe["t_s"]) - 0.218).abs() < 1e-9, "{safe}");
+    assert_eq!(f(&r["can"]["deadline_misses"]), 10.0);
+    // The safe state is on the bus: Plant_Status in mode SafeState with the flag set.
+    let decoded = common::run(&["bus", "decode", out.join("bus.log").to_str().unwrap()]);
+    assert!(
+        decoded.stdout.contains("SafeState"),
+        "{}",
+        &decoded.stdout[decoded.stdout.len().saturating_sub(2000)..]
+    );
+    // ... and in signals.csv, with the valve centred.
+    let csv = std::fs::read_to_string(out.join("signals.csv")).unwrap();
+    let last = csv.lines().last().unwrap();
+    assert!(last.split(',').nth(1) == Some("1"), "{last}");
+}
+
+#[test]
+fn lockstep_runs_are_reproducible_bit_for_bit() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = step_scenario(tmp.path(), "[criteria.bucket]\nmax_abs_error_mm = 101.0\n");
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    for out in [&a, &b] {
+        let d = hil_run(&sc, out, &p_controller_cmd(""), &["--seed", "42"]);
+        assert_eq!(d.code, Some(0), "{}", d.stderr);
+    }
+    for file in ["bus.log", "signals.csv"] {
+        let (x, y) = (
+            std::fs::read(a.join(file)).unwrap(),
+            std::fs::read(b.join(file)).unwrap(),
+        );
+        assert!(x == y, "{file} differs between two runs with the same seed");
+    }
+    let strip = |mut r: serde_json::Value| {
+        for k in [
+            "wall_time_s",
+            "realtime_factor",
+            "bus",
+            "controller",
+            "controller_pid",
+        ] {
+            r.as_object_mut().unwrap().remove(k);
+        }
+        r["can"].as_object_mut().unwrap().remove("latency_us");
+        r
+    };
+    let (ra, rb) = (strip(report(&a)), strip(report(&b)));
+    assert_eq!(ra, rb);
+    assert_eq!(ra["seed"], 42);
+}
+
+#[test]
+fn sigint_mid_run_aborts_flushes_and_leaves_no_orphan() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = write_scenario(
+        tmp.path(),
+        "long",
+        "duration = 600.0",
+        "",
+        "[reference.bucket]\nkind = \"sine\"\noffset = 0.2\namplitude = 0.1\nfreq_hz = 0.5\n",
+    );
+    let out = tmp.path().join("run");
+    let ctrl = p_controller_cmd("");
+    let mut p = Running::spawn(&[
+        "run",
+        sc.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--controller",
+        &ctrl,
+    ]);
+    p.wait_stderr("running long", Duration::from_secs(60));
+    std::thread::sleep(Duration::from_millis(500));
+    p.signal(libc::SIGINT);
+    let d = p.finish(Duration::from_secs(30));
+    assert_eq!(d.code, Some(130), "{}", d.stderr);
+    let r = report(&out);
+    assert_eq!(r["verdict"], "aborted");
+    let sim = f(&r["sim_time_s"]);
+    assert!(sim > 0.0 && sim < 600.0, "sim {sim}");
+    let rows = std::fs::read_to_string(out.join("signals.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    assert_eq!(rows as f64, (sim / 0.002).round());
+    let log = std::fs::read_to_string(out.join("bus.log")).unwrap();
+    assert_eq!(log.lines().count() as f64, f(&r["can"]["frames_total"]));
+    let pid = r["controller_pid"].as_i64().unwrap() as libc::pid_t;
+    // SAFETY: kill with signal 0 only checks for existence.
+    let alive = unsafe { libc::kill(pid, 0) } == 0;
+    assert!(!alive, "controller {pid} outlived hil");
+    assert!(
+        r["controller_end"]
+            .as_str()
+            .unwrap()
+            .contains("stopped by hil")
+    );
+}
+
+/// The README's main command: the shipped scenario with the reference controller it names
+/// (`bench-controller`, found beside `hil`), nothing overridden.
+#[test]
+fn the_shipped_bucket_step_passes_with_the_reference_controller() {
+    common::ensure_bench_controller();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let sc = workspace().join("fixtures/scenarios/bucket_step.toml");
+    let d = run_for(
+        &["run", sc.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        T,
+    );
+    assert_eq!(
+        d.code,
+        Some(0),
+        "stdout:\n{}\nstderr:\n{}",
+        d.stdout,
+        d.stderr
+    );
+    let r = report(&out);
+    assert_eq!(r["verdict"], "pass");
+    assert_eq!(f(&r["can"]["deadline_misses"]), 0.0);
+    assert!(d.stdout.contains("verdict PASS"), "{}", d.stdout);
+}
