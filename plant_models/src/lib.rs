@@ -3,14 +3,17 @@
 
 pub mod bench_cylinder;
 pub mod config;
+pub mod excavator;
 pub mod faults;
 pub mod hydraulics;
+pub mod multibody;
 pub mod plant;
 pub mod registry;
 pub mod solver;
 
 pub use bench_cylinder::{BenchCylinder, BenchCylinderParams};
 pub use config::{ConfigError, ParamDoc};
+pub use excavator::{Excavator, ExcavatorParams};
 pub use faults::{
     DropoutMode, FaultClass, FaultError, FaultKind, FaultTargetSpec, SensorFaultLayer,
 };

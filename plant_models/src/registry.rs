@@ -19,7 +19,7 @@
 //! plant.step(0.002, &[1.0, 0.0]).unwrap();
 //! assert!(plant.output("bucket.position").is_some());
 //! let err = registry.create("excavatr", &doc).err().unwrap();
-//! assert!(err.to_string().contains("valid plants: bench_cylinder"));
+//! assert!(err.to_string().contains("valid plants: bench_cylinder, excavator"));
 //! ```
 
 use std::collections::BTreeMap;
@@ -86,8 +86,7 @@ impl Registry {
         }
     }
 
-    /// A registry with this crate's plants: `bench_cylinder` (the `excavator` plant, built
-    /// on rapier, registers here too once it exists).
+    /// A registry with this crate's plants: `bench_cylinder` and `excavator`.
     pub fn with_builtins() -> Self {
         let mut r = Self::empty();
         r.register(
@@ -98,6 +97,12 @@ impl Registry {
                     doc,
                 )?))
             },
+        )
+        .expect("built-in names are valid and distinct");
+        r.register(
+            crate::excavator::NAME,
+            "a 2 t mini-excavator from a URDF (rapier multibody): boom, arm, bucket cylinders",
+            |doc| Ok(Box::new(crate::excavator::Excavator::from_doc(doc)?)),
         )
         .expect("built-in names are valid and distinct");
         r

@@ -127,11 +127,11 @@ fn missing_file_and_unknown_plant_are_explained() {
         .err()
         .unwrap();
     assert!(
-        matches!(&e, RegistryError::UnknownPlant { valid, .. } if valid == &["bench_cylinder"])
+        matches!(&e, RegistryError::UnknownPlant { valid, .. } if valid == &["bench_cylinder", "excavator"])
     );
     assert_eq!(
         e.to_string(),
-        "unknown plant `excavatr`; valid plants: bench_cylinder"
+        "unknown plant `excavatr`; valid plants: bench_cylinder, excavator"
     );
     println!("{e}");
 }

@@ -8,6 +8,7 @@ mod common;
 mod config_errors;
 mod convergence;
 mod determinism;
+mod excavator;
 mod excavator_coupling;
 mod faults;
 mod hydraulic_mode;

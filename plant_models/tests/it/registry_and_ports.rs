@@ -147,7 +147,7 @@ fn a_third_party_plant_registers_and_gets_sensor_faults() {
         }))
     })
     .unwrap();
-    assert_eq!(r.names(), ["bench_cylinder", "lag"]);
+    assert_eq!(r.names(), ["bench_cylinder", "excavator", "lag"]);
     assert!(matches!(
         r.register("lag", "", |_| unreachable!()),
         Err(RegistryError::Duplicate(_))

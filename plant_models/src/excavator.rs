@@ -1,0 +1,1162 @@
+//! `excavator`: a boom/arm/bucket excavator from a URDF, rigid bodies in rapier3d
+//! (reduced coordinates), each cylinder the crate's hydraulic [`Actuator`].
+//!
+//! The machine is data: the URDF (`excavator_urdf/excavator.urdf` by default) gives the
+//! links, masses, inertias, joints and the cylinder pins (fixed child links); the parameter
+//! file (`fixtures/plants/excavator.toml`) names, per cylinder, its two pin links, its dead
+//! length and its hydraulics. A different machine is a different URDF and parameter file.
+//! `excavator_urdf/README.md` gives every number with its source.
+//!
+//! # Ports
+//!
+//! For each cylinder `<c>` (`boom`, `arm`, `bucket`, in the order of their joints in the
+//! URDF) and each movable joint `<j>` (`boom_joint`, `arm_joint`, `bucket_joint`; the swing
+//! is fixed by default):
+//!
+//! | direction | port | unit | meaning |
+//! |---|---|---|---|
+//! | input | `<c>.valve_command` | V | valve command, saturated at +-10 V; + extends the rod |
+//! | input | `<c>.external_force` | N | extra force between the pins along the cylinder axis, + pushes the rod in |
+//! | output | `<c>.position` | m | rod position, 0 = fully retracted (pin distance = `dead_length + stroke`) |
+//! | output | `<c>.velocity` | m/s | rod velocity, + extending |
+//! | output | `<c>.pressure_cap` | Pa | cap-side (piston, A) pressure, gauge, >= 0 |
+//! | output | `<c>.pressure_rod` | Pa | rod-side (annulus, B) pressure, gauge, >= 0 |
+//! | output | `<c>.load_force` | N | force the rod transmits to its pin (pressure - friction + end stop), + compressive |
+//! | output | `<c>.spool_position` | 1 | spool / full stroke, + opens P->A |
+//! | output | `<j>.angle` | rad | joint angle, URDF zero and axis: for boom, arm and bucket (axis -y) + is counter-clockwise in the side view: boom up, arm out, bucket open |
+//!
+//! # Mechanics
+//!
+//! [`crate::multibody`] loads the URDF, merges the fixed links (pins, bucket tip, the
+//! upper structure when the swing is fixed) into their bodies, and builds a rapier
+//! multibody with one revolute DOF per movable joint, root fixed, gravity on, no colliders.
+//! The payload is a point mass at `payload.position` in the `payload.link` frame.
+//!
+//! # Cylinders
+//!
+//! Each cylinder pushes between its two pins: its length `l = |P_rod - P_base|` and rate
+//! `l' = u . (v_rod - v_base)` come from the bodies (`u` the unit axis), the rod position is
+//! `x = l - (dead_length + stroke)`, and the rod force `F` is applied as `+F u` at the rod
+//! pin and `-F u` at the base pin. Each cylinder must span exactly one movable joint (its
+//! pins on a parent and a child body), so `l` is a function of that joint's angle `q`
+//! alone, with `J = dl/dq = u . (a x (P - o))` for the pin on the child side (`a`, `o`
+//! the joint's world axis and a point on it).
+//!
+//! **The bucket linkage is an equivalent lever**: the bucket cylinder is pinned directly
+//! between the arm and an ear on the bucket (`bucket_cyl_rod_pin`). The real machine's
+//! four-bar (guide link + bucket link) gives a larger bucket range (~170 deg) and a
+//! mechanical advantage that varies along the stroke; the lever gives 110 deg with the
+//! paper's 400 mm stroke and a lever arm of 0.14-0.24 m. We chose it because the paper's
+//! rig is itself one cylinder on a lumped load, the kinematics stay exact (`l(q)` is the
+//! true distance of two body points), and the code is the same for all three cylinders.
+//! The four-bar fits the same structure later: `l(q)` and the pin forces from the linkage's
+//! statics (two massless two-force links) instead of the direct line.
+//!
+//! # Joint limits from the strokes
+//!
+//! In the joint frame (X = axis) the two pins are at radii `r_p`, `r_c` from the axis, at
+//! polar angles `a_p`, `a_c` (the child's turns with `q`), axial offset `dx`:
+//!
+//! ```text
+//! l(q)^2 = dx^2 + r_p^2 + r_c^2 - 2 r_p r_c cos(q + a_c - a_p)
+//! q(l)   = s acos((dx^2 + r_p^2 + r_c^2 - l^2) / (2 r_p r_c)) - (a_c - a_p)
+//! ```
+//!
+//! with `s` the sign of the angle between the pins at the middle of the URDF limits (the
+//! branch the machine works on). The joint range is `q(dead_length + stroke)` ..
+//! `q(dead_length + 2 stroke)`; the URDF's limits must agree within 1 mrad, and a stroke the
+//! pins cannot reach (`|cos| > 1`) is refused with the field named. rapier's joint limits
+//! are the URDF's widened by `mechanics.limit_margin`, so the cylinders' end stops act
+//! first; they matter when the hydraulics are off.
+//!
+//! # Coupling (semi-implicit, staggered, in sub-steps)
+//!
+//! The oil springs are stiff (~4e7 N/m per cylinder, with end stops at 5e8 N/m), the
+//! bodies are not: an explicit force would need sub-steps far below a millisecond. Each
+//! `step(dt)` takes `n = ceil(dt / solver.max_substep)` sub-steps of `h = dt/n`; in each:
+//!
+//! 1. from the last hydraulic solution, the rod force `F0` with `C = dF/dv` and the
+//!    stiffness `K = dF/dx + A1 dF/de1 (-1) + A2 dF/de2` of the rod moving with the valve
+//!    flows held (the oil springs `-A_i^2 dp_i/de_i` plus the end stops; both `<= 0` kept,
+//!    the rest stays explicit);
+//! 2. the explicit part `F0 - C l'_0 + (h/2) dF/dt|flows - F_ext` goes to the two pins as
+//!    forces; the implicit
+//!    part goes to the cylinder's joint as rapier's implicit joint spring `k = -K J^2`
+//!    (rest: the current angle) and implicit damping `c = -C J^2`, so the multibody step
+//!    sees `tau = J (F0 + K (l - l0) + C (l' - l'0))` to first order, integrated
+//!    implicitly;
+//! 3. rapier steps `h`;
+//! 4. each actuator integrates its chambers and spool along the rod motion the bodies made
+//!    (`Actuator::step_with_motion`, linear in the sub-step), which returns the next `F0`,
+//!    `K`, `C`.
+//!
+//! Oil volume is conserved exactly (the chambers see the motion that happened); the force
+//! lags by at most one sub-step, corrected to first order by the linearisation, and the
+//! valve flows' share of the force rate is extrapolated half a sub-step. The scheme is first
+//! order in `h`: `tests/it/excavator.rs` measures 1.3 mm of rod difference between 1 ms and
+//! 0.5 ms sub-steps over a 3 s open-loop run, 0.6 mm between 0.5 and 0.25 ms.
+//!
+//! Not modelled yet (issue 3, point 4): the soil-resistance force and collision events.
+//! They belong in step 2, as further forces on the bodies (the bucket's, from a parry3d
+//! query of its collision shape against the ground), computed from the same body states.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use rapier3d_f64::math::Vector;
+use rapier3d_f64::prelude::MassProperties;
+use serde::{Deserialize, Deserializer, Serialize};
+
+use crate::bench_cylinder::SolverParams;
+use crate::config::{ConfigError, FieldError, ParamDoc, Validator};
+use crate::hydraulics::circuit::substeps;
+use crate::hydraulics::{
+    Actuator, ActuatorParams, AmplifierParams, AntiCavitationParams, CylinderParams,
+    FrictionParams, ReliefParams, RodForce, RodMotion, Supply, SupplyParams, ValveParams,
+};
+use crate::multibody::{Frame, MultibodyModel, MultibodyWorld, WorldOptions};
+use crate::plant::{Plant, PortSpec, StepError, Unit};
+
+/// Registry name of this plant.
+pub const NAME: &str = "excavator";
+
+/// How far (rad) the URDF limits may differ from those the strokes give.
+pub const LIMIT_TOLERANCE: f64 = 1e-3;
+
+/// All parameters. See the [module docs](self) and `fixtures/plants/excavator.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ExcavatorParams {
+    /// URDF file, relative to the parameter file's directory; absent: the embedded
+    /// `excavator_urdf/excavator.urdf`.
+    pub urdf: Option<String>,
+    /// Seed of the sensor-noise generators.
+    pub seed: u64,
+    /// Gravity in the world (= base) frame, m/s^2.
+    pub gravity: [f64; 3],
+    /// Supply (shared by all valves).
+    pub supply: SupplyParams,
+    /// Mechanics options.
+    pub mechanics: MechanicsParams,
+    /// Payload in the bucket.
+    pub payload: PayloadParams,
+    /// The cylinders by name. Each `[cylinders.NAME]` table is merged onto the built-in
+    /// cylinder of that name (`boom`, `arm`, `bucket`), if any; `enabled = false` removes one.
+    #[serde(deserialize_with = "merge_cylinders")]
+    pub cylinders: BTreeMap<String, CylinderSpec>,
+    /// Initial state.
+    pub initial: InitialParams,
+    /// Integration.
+    pub solver: SolverParams,
+}
+
+/// `[mechanics]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MechanicsParams {
+    /// The cylinders push (false: the bodies move under gravity and the external forces only).
+    pub hydraulics: bool,
+    /// rapier enforces the URDF joint limits (widened by `limit_margin`).
+    pub joint_limits: bool,
+    /// Widening of the joint limits, rad.
+    pub limit_margin: f64,
+    /// Viscous damping at each movable joint, N*m*s/rad (pin friction; the seals' is in the cylinders).
+    pub joint_damping: f64,
+    /// Movable URDF joints held fixed (merged into their parent).
+    pub fixed_joints: Vec<String>,
+}
+
+impl Default for MechanicsParams {
+    fn default() -> Self {
+        Self {
+            hydraulics: true,
+            joint_limits: true,
+            limit_margin: 0.02,
+            joint_damping: 0.0,
+            fixed_joints: vec!["swing_joint".to_owned()],
+        }
+    }
+}
+
+/// `[payload]`: a point mass.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PayloadParams {
+    /// Mass, kg.
+    pub mass: f64,
+    /// The link it is in.
+    pub link: String,
+    /// Position in that link's frame, m.
+    pub position: [f64; 3],
+}
+
+impl Default for PayloadParams {
+    fn default() -> Self {
+        Self {
+            mass: 0.0,
+            link: "bucket".to_owned(),
+            position: [0.3, 0.0, -0.1],
+        }
+    }
+}
+
+/// `[initial]`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct InitialParams {
+    /// Mean chamber pressure at reset, Pa; absent: `(Ps + Pr)/2`.
+    pub pressure_level: Option<f64>,
+}
+
+/// One cylinder (`[cylinders.NAME]`): attachment and hydraulics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CylinderSpec {
+    /// Set to false to remove a built-in cylinder.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// URDF link of the base (cap-end) pin.
+    pub base_pin: String,
+    /// URDF link of the rod-eye pin.
+    pub rod_pin: String,
+    /// Pin-to-pin length minus the stroke at full retraction, m (so the closed length is
+    /// `dead_length + stroke`).
+    pub dead_length: f64,
+    /// Rod position at reset, m (0 = retracted).
+    pub initial_position: f64,
+    /// Amplifier.
+    #[serde(default)]
+    pub amplifier: AmplifierParams,
+    /// Valve.
+    #[serde(default)]
+    pub valve: ValveParams,
+    /// Cylinder (bore, rod, stroke, volumes, stops).
+    #[serde(default)]
+    pub cylinder: CylinderParams,
+    /// Seal friction.
+    #[serde(default)]
+    pub friction: FrictionParams,
+    /// Port reliefs.
+    #[serde(default)]
+    pub relief: ReliefParams,
+    /// Make-up valves.
+    #[serde(default)]
+    pub anti_cavitation: AntiCavitationParams,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl CylinderSpec {
+    /// The actuator's parameters.
+    pub fn actuator(&self) -> ActuatorParams {
+        ActuatorParams {
+            amplifier: self.amplifier.clone(),
+            valve: self.valve.clone(),
+            cylinder: self.cylinder.clone(),
+            friction: self.friction.clone(),
+            relief: self.relief.clone(),
+            anti_cavitation: self.anti_cavitation.clone(),
+        }
+    }
+}
+
+/// The built-in cylinders (`fixtures/plants/excavator.toml` writes them out; the sources are
+/// in `excavator_urdf/README.md`).
+pub fn default_cylinders() -> BTreeMap<String, CylinderSpec> {
+    let spec =
+        |base: &str, rod: &str, dead: f64, x0: f64, cyl: CylinderParams, fr: FrictionParams| {
+            CylinderSpec {
+                enabled: true,
+                base_pin: base.to_owned(),
+                rod_pin: rod.to_owned(),
+                dead_length: dead,
+                initial_position: x0,
+                amplifier: AmplifierParams::default(),
+                valve: ValveParams::default(),
+                cylinder: cyl,
+                friction: fr,
+                relief: ReliefParams::default(),
+                anti_cavitation: AntiCavitationParams::default(),
+            }
+        };
+    let seals = |coulomb: f64, stat: f64| FrictionParams {
+        coulomb,
+        static_: stat,
+        viscous: 3000.0,
+        ..FrictionParams::default()
+    };
+    let mut m = BTreeMap::new();
+    m.insert(
+        "boom".to_owned(),
+        spec(
+            "boom_cyl_base_pin",
+            "boom_cyl_rod_pin",
+            0.32,
+            0.26,
+            CylinderParams {
+                piston_diameter: 0.080,
+                rod_diameter: 0.045,
+                stroke: 0.52,
+                ..CylinderParams::default()
+            },
+            seals(650.0, 970.0),
+        ),
+    );
+    m.insert(
+        "arm".to_owned(),
+        spec(
+            "arm_cyl_base_pin",
+            "arm_cyl_rod_pin",
+            0.31,
+            0.29,
+            CylinderParams {
+                piston_diameter: 0.070,
+                rod_diameter: 0.040,
+                stroke: 0.58,
+                ..CylinderParams::default()
+            },
+            seals(500.0, 740.0),
+        ),
+    );
+    m.insert(
+        "bucket".to_owned(),
+        spec(
+            "bucket_cyl_base_pin",
+            "bucket_cyl_rod_pin",
+            0.27,
+            0.20,
+            CylinderParams::default(),
+            seals(400.0, 600.0),
+        ),
+    );
+    m
+}
+
+fn merge_tables(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_tables(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+fn merge_cylinders<'de, D: Deserializer<'de>>(
+    d: D,
+) -> Result<BTreeMap<String, CylinderSpec>, D::Error> {
+    use serde::de::Error;
+    let given: BTreeMap<String, toml::Table> = BTreeMap::deserialize(d)?;
+    let mut out = default_cylinders();
+    for (name, table) in given {
+        let mut base = match out.get(&name) {
+            Some(spec) => toml::Table::try_from(spec).map_err(D::Error::custom)?,
+            None => toml::Table::new(),
+        };
+        merge_tables(&mut base, table);
+        let spec = CylinderSpec::deserialize(toml::Value::Table(base))
+            .map_err(|e| D::Error::custom(format!("cylinders.{name}: {}", e.message())))?;
+        out.insert(name, spec);
+    }
+    Ok(out)
+}
+
+impl Default for ExcavatorParams {
+    fn default() -> Self {
+        Self {
+            urdf: None,
+            seed: 0,
+            gravity: [0.0, 0.0, -9.81],
+            supply: SupplyParams::default(),
+            mechanics: MechanicsParams::default(),
+            payload: PayloadParams::default(),
+            cylinders: default_cylinders(),
+            initial: InitialParams::default(),
+            solver: SolverParams::default(),
+        }
+    }
+}
+
+impl ExcavatorParams {
+    /// Checks the fields that need no URDF.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        let mut v = Validator::new();
+        for (i, g) in self.gravity.iter().enumerate() {
+            v.finite(&format!("gravity[{i}]"), *g);
+        }
+        v.section("supply", |v| self.supply.validate(v));
+        v.section("mechanics", |v| {
+            v.in_range("limit_margin", self.mechanics.limit_margin, 0.0, 0.5);
+            v.non_negative("joint_damping", self.mechanics.joint_damping);
+        });
+        v.section("payload", |v| {
+            v.non_negative("mass", self.payload.mass);
+            for (i, p) in self.payload.position.iter().enumerate() {
+                v.finite(&format!("position[{i}]"), *p);
+            }
+        });
+        v.section("cylinders", |v| {
+            for (name, c) in self.cylinders.iter().filter(|(_, c)| c.enabled) {
+                v.section(name, |v| {
+                    v.positive("dead_length", c.dead_length);
+                    c.actuator().validate(v);
+                    let st = c.cylinder.stroke;
+                    if st.is_finite() && st > 0.0 {
+                        v.in_range("initial_position", c.initial_position, 0.0, st);
+                    } else {
+                        v.finite("initial_position", c.initial_position);
+                    }
+                });
+            }
+        });
+        v.section("initial", |v| {
+            if let Some(p) = self.initial.pressure_level {
+                v.non_negative("pressure_level", p);
+            }
+        });
+        v.section("solver", |v| {
+            v.in_range("max_substep", self.solver.max_substep, 1e-5, 1e-2);
+        });
+        v.finish()
+    }
+}
+
+/// A cylinder's kinematics: which joint it drives and how its length maps to the angle.
+#[derive(Debug, Clone)]
+pub struct CylinderGeometry {
+    /// Cylinder name.
+    pub name: String,
+    /// Movable joint index in the model.
+    pub joint: usize,
+    /// Base pin frame.
+    pub base: Frame,
+    /// Rod pin frame.
+    pub rod: Frame,
+    /// Pin distance at full retraction, m.
+    pub closed_length: f64,
+    /// Stroke, m.
+    pub stroke: f64,
+    /// Joint angle at full retraction and at full extension, rad.
+    pub angle_at: [f64; 2],
+    /// Smallest and largest pin distance the geometry allows about the joint, m.
+    pub geometric_range: [f64; 2],
+    rp: f64,
+    rc: f64,
+    dx: f64,
+    phase: f64,
+    sign: f64,
+    qref: f64,
+}
+
+impl CylinderGeometry {
+    /// Pin distance at joint angle `q`, m.
+    pub fn length_at(&self, q: f64) -> f64 {
+        (self.dx * self.dx + self.rp * self.rp + self.rc * self.rc
+            - 2.0 * self.rp * self.rc * (q + self.phase).cos())
+        .max(0.0)
+        .sqrt()
+    }
+
+    /// Joint angle at pin distance `l` on the working branch, if the pins can be that far apart.
+    pub fn angle_at_length(&self, l: f64) -> Option<f64> {
+        let c = (self.dx * self.dx + self.rp * self.rp + self.rc * self.rc - l * l)
+            / (2.0 * self.rp * self.rc);
+        if !(-1.0..=1.0).contains(&c) {
+            return None;
+        }
+        let q = self.sign * c.acos() - self.phase;
+        let tau = std::f64::consts::TAU;
+        Some(q - ((q - self.qref + std::f64::consts::PI).div_euclid(tau)) * tau)
+    }
+
+    /// Joint range `[lower, upper]` the stroke gives, rad.
+    pub fn joint_range(&self) -> [f64; 2] {
+        let [a, b] = self.angle_at;
+        [a.min(b), a.max(b)]
+    }
+}
+
+fn geometry(
+    name: &str,
+    spec: &CylinderSpec,
+    model: &MultibodyModel,
+    doc_err: &dyn Fn(&str, String) -> ConfigError,
+) -> Result<CylinderGeometry, ConfigError> {
+    let pin = |field: &str, link: &str| {
+        model.frames.get(link).copied().ok_or_else(|| {
+            let pins: Vec<&str> = model
+                .frames
+                .keys()
+                .map(String::as_str)
+                .filter(|l| l.ends_with("_pin"))
+                .collect();
+            doc_err(
+                field,
+                format!(
+                    "link `{link}` does not exist in {}; pin links there: {}",
+                    model.source.file,
+                    pins.join(", ")
+                ),
+            )
+        })
+    };
+    let base = pin("base_pin", &spec.base_pin)?;
+    let rod = pin("rod_pin", &spec.rod_pin)?;
+    let Some(j) = model.joint_between(base.body, rod.body) else {
+        return Err(doc_err(
+            "rod_pin",
+            format!(
+                "the pins `{}` (on body `{}`) and `{}` (on body `{}`) must be on two bodies joined by one movable joint",
+                spec.base_pin,
+                model.bodies[base.body].name,
+                spec.rod_pin,
+                model.bodies[rod.body].name
+            ),
+        ));
+    };
+    let joint = &model.joints[j];
+    let (parent_pin, child_pin) = if base.body == joint.parent {
+        (base, rod)
+    } else {
+        (rod, base)
+    };
+    let p = joint
+        .frame1
+        .inverse()
+        .transform_point(parent_pin.pose.translation);
+    let c = joint
+        .frame2
+        .inverse()
+        .transform_point(child_pin.pose.translation);
+    let (rp, rc) = (p.y.hypot(p.z), c.y.hypot(c.z));
+    if rp < 1e-6 || rc < 1e-6 {
+        return Err(doc_err(
+            "base_pin",
+            format!(
+                "a pin lies on the axis of joint `{}`: no lever arm",
+                joint.name
+            ),
+        ));
+    }
+    let phase = c.z.atan2(c.y) - p.z.atan2(p.y);
+    let dx = p.x - c.x;
+    let qref = joint.limits.map_or(0.0, |[lo, hi]| 0.5 * (lo + hi));
+    let rel = (qref + phase).sin();
+    let mut g = CylinderGeometry {
+        name: name.to_owned(),
+        joint: j,
+        base,
+        rod,
+        closed_length: spec.dead_length + spec.cylinder.stroke,
+        stroke: spec.cylinder.stroke,
+        angle_at: [0.0; 2],
+        geometric_range: [
+            (dx * dx + (rp - rc) * (rp - rc)).sqrt(),
+            (dx * dx + (rp + rc) * (rp + rc)).sqrt(),
+        ],
+        rp,
+        rc,
+        dx,
+        phase,
+        sign: if rel >= 0.0 { 1.0 } else { -1.0 },
+        qref,
+    };
+    let [gmin, gmax] = g.geometric_range;
+    let closed = g.closed_length;
+    let open = closed + g.stroke;
+    let Some(q0) = g.angle_at_length(closed) else {
+        return Err(doc_err(
+            "dead_length",
+            format!(
+                "closed length dead_length + stroke = {closed:.4} m is outside the pin distances \
+                 joint `{}` allows ({gmin:.4} .. {gmax:.4} m)",
+                joint.name
+            ),
+        ));
+    };
+    let Some(q1) = g.angle_at_length(open) else {
+        return Err(doc_err(
+            "cylinder.stroke",
+            format!(
+                "stroke {} m is longer than the geometry allows: closed {closed:.4} m + stroke = \
+                 {open:.4} m, but pins `{}` and `{}` are at most {gmax:.4} m apart about joint `{}`",
+                g.stroke, spec.base_pin, spec.rod_pin, joint.name
+            ),
+        ));
+    };
+    g.angle_at = [q0, q1];
+    Ok(g)
+}
+
+/// One cylinder at run time.
+#[derive(Debug, Clone)]
+struct Cyl {
+    geo: CylinderGeometry,
+    act: Actuator,
+    force: RodForce,
+    x: f64,
+    v: f64,
+}
+
+/// `dF/dx` of the rod force when the rod moves with the valve's flows held: the chambers'
+/// excess volumes change by `-A1 dx` and `+A2 dx`, so the oil springs `A_i^2 dp_i/de_i` add
+/// to [`RodForce::df_dx`] (which holds the volumes fixed).
+fn oil_stiffness(act: &Actuator, f: &RodForce) -> f64 {
+    let cyl = act.cylinder();
+    f.df_dx - f.df_de[0] * cyl.cap_area() + f.df_de[1] * cyl.rod_area()
+}
+
+/// Kinematics of one cylinder at the current body state.
+#[derive(Debug, Clone, Copy)]
+struct Kin {
+    l: f64,
+    ldot: f64,
+    u: Vector,
+    pb: Vector,
+    pr: Vector,
+    jac: f64,
+}
+
+/// The excavator plant. See the [module docs](self).
+pub struct Excavator {
+    params: ExcavatorParams,
+    model: MultibodyModel,
+    world: MultibodyWorld,
+    cyls: Vec<Cyl>,
+    supply: Supply,
+    gravity: Vector,
+    opts: WorldOptions,
+    initial_q: Vec<f64>,
+    ports: PortSpec,
+    outputs: Vec<f64>,
+    f_ext: Vec<f64>,
+    time: f64,
+}
+
+impl std::fmt::Debug for Excavator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Excavator")
+            .field("robot", &self.model.name)
+            .field("time", &self.time)
+            .finish_non_exhaustive()
+    }
+}
+
+fn zero_force() -> RodForce {
+    RodForce {
+        pressure_force: 0.0,
+        friction: 0.0,
+        end_stop: 0.0,
+        total: 0.0,
+        df_dx: 0.0,
+        df_dv: 0.0,
+        df_de: [0.0; 2],
+    }
+}
+
+impl Excavator {
+    /// Builds the plant from a parameter document: reads the URDF it names (relative to the
+    /// document's directory) or the embedded one.
+    pub fn from_doc(doc: &ParamDoc) -> Result<Self, ConfigError> {
+        let params: ExcavatorParams = doc.deserialize()?;
+        params.validate().map_err(|e| doc.field_error(e))?;
+        let (file, text) = match &params.urdf {
+            None => (
+                excavator_urdf::urdf_path().display().to_string(),
+                excavator_urdf::URDF.to_owned(),
+            ),
+            Some(p) => {
+                let dir = if doc.source().starts_with('<') {
+                    PathBuf::new()
+                } else {
+                    Path::new(doc.source())
+                        .parent()
+                        .map(Path::to_path_buf)
+                        .unwrap_or_default()
+                };
+                let path = dir.join(p);
+                let file = path.display().to_string();
+                let text = std::fs::read_to_string(&path).map_err(|e| {
+                    doc.field_error(FieldError {
+                        field: "urdf".into(),
+                        message: format!("cannot read URDF {file}: {e}"),
+                    })
+                })?;
+                (file, text)
+            }
+        };
+        Self::build(params, &file, &text, &|field: &str, message: String| {
+            doc.field_error(FieldError {
+                field: field.to_owned(),
+                message,
+            })
+        })
+    }
+
+    /// Builds the plant from parameters and URDF text (`urdf_file` names it in errors).
+    pub fn new(
+        params: ExcavatorParams,
+        urdf_file: &str,
+        urdf_text: &str,
+    ) -> Result<Self, ConfigError> {
+        params.validate().map_err(|e| ConfigError {
+            file: "<parameters>".into(),
+            line: None,
+            field: e.field,
+            message: e.message,
+        })?;
+        Self::build(
+            params,
+            urdf_file,
+            urdf_text,
+            &|field: &str, message: String| ConfigError {
+                file: "<parameters>".into(),
+                line: None,
+                field: field.to_owned(),
+                message,
+            },
+        )
+    }
+
+    fn build(
+        params: ExcavatorParams,
+        urdf_file: &str,
+        urdf_text: &str,
+        err: &dyn Fn(&str, String) -> ConfigError,
+    ) -> Result<Self, ConfigError> {
+        let mut model =
+            MultibodyModel::from_urdf_text(urdf_file, urdf_text, &params.mechanics.fixed_joints)
+                .map_err(|e| {
+                    if e.field == "mechanics.fixed_joints" {
+                        err(&e.field, e.message)
+                    } else {
+                        e
+                    }
+                })?;
+        // payload
+        let pl = &params.payload;
+        let Some(frame) = model.frames.get(&pl.link).copied() else {
+            return Err(err(
+                "payload.link",
+                format!("link `{}` does not exist in {urdf_file}", pl.link),
+            ));
+        };
+        if pl.mass > 0.0 {
+            let [x, y, z] = pl.position;
+            let at = frame.pose.transform_point(Vector::new(x, y, z));
+            let b = &mut model.bodies[frame.body];
+            b.mass += MassProperties::new(at, pl.mass, Vector::ZERO);
+        }
+        // cylinders, in joint order
+        let mut geos = Vec::new();
+        for (name, spec) in params.cylinders.iter().filter(|(_, c)| c.enabled) {
+            let e = |field: &str, m: String| err(&format!("cylinders.{name}.{field}"), m);
+            let g = geometry(name, spec, &model, &e)?;
+            if let Some(other) = geos.iter().find(|o: &&CylinderGeometry| o.joint == g.joint) {
+                return Err(e(
+                    "rod_pin",
+                    format!(
+                        "joint `{}` is already driven by cylinder `{}`",
+                        model.joints[g.joint].name, other.name
+                    ),
+                ));
+            }
+            let joint = &model.joints[g.joint];
+            let [lo, hi] = g.joint_range();
+            match joint.limits {
+                Some([ulo, uhi])
+                    if (ulo - lo).abs() <= LIMIT_TOLERANCE
+                        && (uhi - hi).abs() <= LIMIT_TOLERANCE => {}
+                other => {
+                    return Err(model.source.error(
+                        "joint",
+                        &joint.name,
+                        "limit",
+                        format!(
+                            "{}, but cylinder `{name}` (closed {:.4} m, extended {:.4} m) gives \
+                             lower=\"{lo:.4}\" upper=\"{hi:.4}\": make them agree (within {LIMIT_TOLERANCE} rad)",
+                            match other {
+                                Some([a, b]) => format!("lower {a} upper {b}"),
+                                None => "no limits".to_owned(),
+                            },
+                            g.closed_length,
+                            g.closed_length + g.stroke
+                        ),
+                    ));
+                }
+            }
+            geos.push(g);
+        }
+        geos.sort_by_key(|g| g.joint);
+        let mut initial_q: Vec<f64> = model
+            .joints
+            .iter()
+            .map(|j| j.limits.map_or(0.0, |[lo, hi]| 0.0_f64.clamp(lo, hi)))
+            .collect();
+        for g in &geos {
+            let x0 = params.cylinders[&g.name].initial_position;
+            initial_q[g.joint] = g
+                .angle_at_length(g.closed_length + x0)
+                .expect("within the validated stroke");
+        }
+        let cyls: Vec<Cyl> = geos
+            .into_iter()
+            .map(|geo| Cyl {
+                act: Actuator::new(&params.cylinders[&geo.name].actuator()),
+                geo,
+                force: zero_force(),
+                x: 0.0,
+                v: 0.0,
+            })
+            .collect();
+
+        let mut spec = PortSpec::new();
+        let dup = |e| ConfigError {
+            file: "<parameters>".into(),
+            line: None,
+            field: "cylinders".into(),
+            message: format!("{e}"),
+        };
+        for c in &cyls {
+            let n = &c.geo.name;
+            let lim = params.cylinders[n].amplifier.input_limit;
+            spec = spec
+                .input(
+                    format!("{n}.valve_command"),
+                    Unit::Volt,
+                    "valve command, + extends (saturated by the amplifier)",
+                    Some((-lim, lim)),
+                )
+                .map_err(dup)?
+                .input(
+                    format!("{n}.external_force"),
+                    Unit::Newton,
+                    "extra force between the pins, + pushes the rod in",
+                    None,
+                )
+                .map_err(dup)?;
+        }
+        for c in &cyls {
+            let n = &c.geo.name;
+            let st = c.geo.stroke;
+            for (suffix, unit, what, range) in [
+                (
+                    "position",
+                    Unit::Metre,
+                    "rod position, 0 = fully retracted",
+                    Some((0.0, st)),
+                ),
+                (
+                    "velocity",
+                    Unit::MetrePerSecond,
+                    "rod velocity, + extending",
+                    None,
+                ),
+                (
+                    "pressure_cap",
+                    Unit::Pascal,
+                    "cap-side chamber pressure (gauge)",
+                    Some((0.0, f64::INFINITY)),
+                ),
+                (
+                    "pressure_rod",
+                    Unit::Pascal,
+                    "rod-side chamber pressure (gauge)",
+                    Some((0.0, f64::INFINITY)),
+                ),
+                (
+                    "load_force",
+                    Unit::Newton,
+                    "force the rod transmits to its pin, + compressive",
+                    None,
+                ),
+                (
+                    "spool_position",
+                    Unit::Dimensionless,
+                    "spool position / full stroke, + opens P->A",
+                    Some((-1.0, 1.0)),
+                ),
+            ] {
+                spec = spec
+                    .output(format!("{n}.{suffix}"), unit, what, range)
+                    .map_err(dup)?;
+            }
+        }
+        for j in &model.joints {
+            spec = spec
+                .output(
+                    format!("{}.angle", j.name),
+                    Unit::Radian,
+                    "joint angle (URDF axis and zero)",
+                    j.limits.map(|[a, b]| (a, b)),
+                )
+                .map_err(dup)?;
+        }
+        let opts = WorldOptions {
+            joint_limits: params.mechanics.joint_limits,
+            limit_margin: params.mechanics.limit_margin,
+            joint_damping: params.mechanics.joint_damping,
+        };
+        let [gx, gy, gz] = params.gravity;
+        let gravity = Vector::new(gx, gy, gz);
+        let world = MultibodyWorld::new(&model, gravity, opts, &initial_q);
+        let n_out = spec.outputs().len();
+        let n_cyl = cyls.len();
+        let mut s = Self {
+            supply: Supply::from(&params.supply),
+            params,
+            model,
+            world,
+            cyls,
+            gravity,
+            opts,
+            initial_q,
+            ports: spec,
+            outputs: vec![0.0; n_out],
+            f_ext: vec![0.0; n_cyl],
+            time: 0.0,
+        };
+        s.reset();
+        Ok(s)
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &ExcavatorParams {
+        &self.params
+    }
+
+    /// The mechanical model (bodies, joints, frames) built from the URDF.
+    pub fn model(&self) -> &MultibodyModel {
+        &self.model
+    }
+
+    /// The rapier world (body states).
+    pub fn world(&self) -> &MultibodyWorld {
+        &self.world
+    }
+
+    /// The cylinders' geometry, in port order.
+    pub fn cylinders(&self) -> impl Iterator<Item = &CylinderGeometry> {
+        self.cyls.iter().map(|c| &c.geo)
+    }
+
+    /// The hydraulic actuator of cylinder `i` (port order).
+    pub fn actuator(&self, i: usize) -> &Actuator {
+        &self.cyls[i].act
+    }
+
+    /// Kinetic + gravitational potential energy of the bodies, J (from rapier's body states).
+    pub fn mechanical_energy(&self) -> f64 {
+        self.world.kinetic_energy() + self.world.potential_energy()
+    }
+
+    /// Generalized gravity torque at each movable joint, N*m, at the current pose.
+    pub fn gravity_torques(&self) -> Vec<f64> {
+        (0..self.model.joints.len())
+            .map(|j| {
+                let (o, a) = self.joint_axis(j);
+                (1..self.model.bodies.len())
+                    .filter(|&b| self.model.is_distal(b, j))
+                    .map(|b| {
+                        let rb = self.world.body(b);
+                        let r = rb.center_of_mass() - o;
+                        rb.mass() * self.gravity.dot(a.cross(r))
+                    })
+                    .sum()
+            })
+            .collect()
+    }
+
+    /// World point on and direction of joint `j`'s axis.
+    fn joint_axis(&self, j: usize) -> (Vector, Vector) {
+        let joint = &self.model.joints[j];
+        let pose = self.world.pose(joint.child);
+        (pose.translation, pose.rotation * joint.axis)
+    }
+
+    fn kin(&self, i: usize) -> Kin {
+        let c = &self.cyls[i];
+        let (pb, vb) = self.world.point(&c.geo.base);
+        let (pr, vr) = self.world.point(&c.geo.rod);
+        let d = pr - pb;
+        let l = d.length();
+        let u = d / l;
+        let (o, a) = self.joint_axis(c.geo.joint);
+        let jac = if self.model.is_distal(c.geo.rod.body, c.geo.joint) {
+            u.dot(a.cross(pr - o))
+        } else {
+            -u.dot(a.cross(pb - o))
+        };
+        Kin {
+            l,
+            ldot: u.dot(vr - vb),
+            u,
+            pb,
+            pr,
+            jac,
+        }
+    }
+
+    fn update_outputs(&mut self) {
+        let mut k = 0;
+        for c in &self.cyls {
+            let p = c.act.pressures(c.x);
+            for v in [c.x, c.v, p[0], p[1], c.force.total, c.act.spool_opening()] {
+                self.outputs[k] = v;
+                k += 1;
+            }
+        }
+        for j in 0..self.model.joints.len() {
+            self.outputs[k] = self.world.joint_position(j);
+            k += 1;
+        }
+    }
+}
+
+impl Plant for Excavator {
+    fn type_name(&self) -> &str {
+        NAME
+    }
+
+    fn ports(&self) -> &PortSpec {
+        &self.ports
+    }
+
+    fn reset(&mut self) {
+        self.world = MultibodyWorld::new(&self.model, self.gravity, self.opts, &self.initial_q);
+        self.time = 0.0;
+        self.f_ext.fill(0.0);
+        let tau = self.gravity_torques();
+        let level = self
+            .params
+            .initial
+            .pressure_level
+            .unwrap_or(0.5 * (self.supply.pressure + self.supply.return_pressure));
+        for i in 0..self.cyls.len() {
+            let k = self.kin(i);
+            let c = &mut self.cyls[i];
+            c.x = k.l - c.geo.closed_length;
+            c.v = 0.0;
+            // static balance: J F + tau_g = 0 at the cylinder's joint
+            let hold = -tau[c.geo.joint] / k.jac;
+            *c.act.faults_mut() = Default::default();
+            c.act.reset(c.x, hold, level);
+            c.force = if self.params.mechanics.hydraulics {
+                let ch = c.act.chambers(c.x, c.act.chamber_volumes());
+                c.act.rod_force(c.x, 0.0, &ch)
+            } else {
+                zero_force()
+            };
+        }
+        self.update_outputs();
+    }
+
+    fn step(&mut self, dt: f64, inputs: &[f64]) -> Result<(), StepError> {
+        self.ports.check_inputs(inputs)?;
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(StepError::BadTimeStep(dt));
+        }
+        let hyd = self.params.mechanics.hydraulics;
+        let max_sub = self.params.solver.max_substep;
+        let n = substeps(dt, max_sub);
+        let h = dt / n as f64;
+        for (i, f) in self.f_ext.iter_mut().enumerate() {
+            *f = inputs[2 * i + 1];
+        }
+        let mut kins = Vec::with_capacity(self.cyls.len());
+        for _ in 0..n {
+            self.world.clear_forces();
+            kins.clear();
+            for i in 0..self.cyls.len() {
+                let k = self.kin(i);
+                let (rod_body, base_body, f) = {
+                    let c = &self.cyls[i];
+                    let (kx, cv) = if hyd {
+                        (
+                            oil_stiffness(&c.act, &c.force).min(0.0),
+                            c.force.df_dv.min(0.0),
+                        )
+                    } else {
+                        (0.0, 0.0)
+                    };
+                    let f = if hyd {
+                        // mid-sub-step force: the valve flows' share of dF/dt, half a step on
+                        let x = k.l - c.geo.closed_length;
+                        let e = c.act.chamber_volumes();
+                        let ev =
+                            c.act
+                                .hydraulics(x, k.ldot, e, c.act.spool_opening(), &self.supply);
+                        let cyl = c.act.cylinder();
+                        let flows = [
+                            ev.de[0] + cyl.cap_area() * k.ldot,
+                            ev.de[1] - cyl.rod_area() * k.ldot,
+                        ];
+                        let rate = c.force.df_de[0] * flows[0] + c.force.df_de[1] * flows[1];
+                        c.force.total - cv * k.ldot + 0.5 * h * rate
+                    } else {
+                        0.0
+                    } - self.f_ext[i];
+                    let j2 = k.jac * k.jac;
+                    let q = self.world.joint_position(c.geo.joint);
+                    self.world
+                        .set_joint_spring_damper(c.geo.joint, -kx * j2, q, -cv * j2);
+                    (c.geo.rod.body, c.geo.base.body, f)
+                };
+                // equal and opposite pin forces along the axis, + pushes the pins apart
+                self.world.add_force_at_point(rod_body, k.u * f, k.pr);
+                self.world.add_force_at_point(base_body, -k.u * f, k.pb);
+                kins.push(k);
+            }
+            self.world.step(h);
+            for i in 0..self.cyls.len() {
+                let k1 = self.kin(i);
+                let k0 = kins[i];
+                let c = &mut self.cyls[i];
+                let motion = RodMotion {
+                    x0: k0.l - c.geo.closed_length,
+                    v0: k0.ldot,
+                    x1: k1.l - c.geo.closed_length,
+                    v1: k1.ldot,
+                };
+                if hyd {
+                    c.force = c
+                        .act
+                        .step_with_motion(h, inputs[2 * i], &self.supply, motion, max_sub)
+                        .map_err(|source| StepError::Solver {
+                            time: self.time,
+                            source,
+                        })?;
+                }
+                c.x = motion.x1;
+                c.v = motion.v1;
+            }
+        }
+        self.time += dt;
+        self.update_outputs();
+        if !self.outputs.iter().all(|v| v.is_finite()) {
+            return Err(StepError::NonFiniteState {
+                time: self.time - dt,
+            });
+        }
+        Ok(())
+    }
+
+    fn outputs(&self) -> &[f64] {
+        &self.outputs
+    }
+
+    fn time(&self) -> f64 {
+        self.time
+    }
+
+    fn reseed(&mut self, seed: u64) {
+        self.params.seed = seed;
+    }
+
+    fn seed(&self) -> u64 {
+        self.params.seed
+    }
+}

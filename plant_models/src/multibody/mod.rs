@@ -1,0 +1,30 @@
+//! Rigid-body mechanics from a URDF, on rapier3d's reduced-coordinate multibodies.
+//!
+//! # Why our own loader
+//!
+//! The plant needs more than the bodies: the cylinder pins are URDF links (fixed child
+//! links, because urdf-rs 0.9 drops unknown tags), errors must name the file, the element
+//! and the field (`excavator.urdf:93: joint[arm_joint].child: link ... does not exist`), and
+//! fixed links must be merged into their movable parent so that the multibody has exactly
+//! one degree of freedom per movable joint. [`model`] turns urdf-rs 0.9's `Robot` (the same
+//! type rapier3d-urdf and rerun's importer use) into a validated [`MultibodyModel`];
+//! [`world`] builds and steps the rapier world.
+//!
+//! # Conventions
+//!
+//! * A body's frame is its URDF link frame; its mass properties are those of its link and
+//!   every fixed descendant (URDF `<inertial>`, transformed into the body frame).
+//! * A revolute joint's rapier frames are the URDF joint origin rotated so that local X is
+//!   the URDF axis (`frame1` in the parent body, `frame2` in the child), so rapier's
+//!   coordinate is the URDF joint angle: `child = parent * origin * Rot(axis, q)`.
+//! * The root link is fixed to the world. Only revolute, continuous and fixed joints are
+//!   supported (an excavator needs no more; prismatic joints would be a small addition).
+//! * No colliders are given to rapier: contacts between links are not part of the
+//!   dynamics. Collision events and soil forces are a separate query on the URDF's
+//!   collision geometry (parry3d), added as forces the same way the cylinders add theirs.
+
+pub mod model;
+pub mod world;
+
+pub use model::{BodySpec, Frame, JointSpec, MultibodyModel, UrdfSource};
+pub use world::{MultibodyWorld, WorldOptions};
