@@ -6,7 +6,7 @@
 //!
 //! ```text
 //! p_controller --bus virtual:NAME [--kp V_PER_M] [--kff V_PER_M_PER_S]
-//!              [--die-after-ticks N] [--hang-after-ticks N]
+//!              [--die-after-ticks N] [--hang-after-ticks N] [--garbage N]
 //! ```
 //!
 //! The tick contract (`docs/scenario.md`): after joining it sends a heartbeat; on each
@@ -17,14 +17,48 @@
 //!
 //! `--die-after-ticks N` exits with status 1 after answering N ticks and
 //! `--hang-after-ticks N` stops answering (but stays alive): for the supervision tests.
+//! `--garbage N` sends, every N ticks before its `Valve_Cmd`, four bad frames: an
+//! unknown id (0x7AB), a `Valve_Cmd` of 4 bytes (wrong DLC), a `Valve_Cmd` with a bad
+//! CRC and one with a correct CRC whose bucket command is 32.767 V (outside the DBC's
+//! ±10 V) — from a second encoder, so its real commands keep their alive sequence.
 
 use std::process::ExitCode;
 
+use bench_can::frame::{self, CanAnyFrame};
+use bench_can::protocol::crc8;
 use bench_can::protocol::{
     BenchMessage, CtrlState, Cylinder, Encoder, HeartbeatMsg, PlantMode, Protocol,
     ReferenceAssembler, ValveCmdMsg,
 };
 use bench_can::{CanBus, open};
+
+/// The four bad frames of `--garbage`, built from a valid `Valve_Cmd` of `genc`.
+fn garbage(genc: &mut Encoder) -> Result<Vec<CanAnyFrame>, Box<dyn std::error::Error>> {
+    let valid = genc
+        .encode(&BenchMessage::ValveCmd(ValveCmdMsg {
+            volts: [1.0, 0.0, 0.0],
+            enable: [true, false, false],
+        }))?
+        .frame;
+    let id = frame::id_word(&valid);
+    let data = frame::payload(&valid).to_vec();
+    let unknown = frame::build(0x7AB, &[0u8; 8], false, 0)?;
+    let short = frame::build(id, &data[..4], false, 0)?;
+    let mut bad_crc = data.clone();
+    bad_crc[0] ^= 0x5A;
+    let bad_crc = frame::build(id, &bad_crc, false, 0)?;
+    // Valve_Bucket_Cmd: bits 12..28, little endian, signed, 1 mV: raw 0x7FFF = 32.767 V.
+    let mut word = u64::from_le_bytes(data[..8].try_into()?);
+    word = (word & !(0xFFFF << 12)) | (0x7FFF << 12);
+    let mut range = word.to_le_bytes();
+    let can_id = match valid {
+        CanAnyFrame::Normal(f) => bench_can::EmbeddedFrame::id(&f),
+        _ => return Err("Valve_Cmd is a classical frame".into()),
+    };
+    range[0] = crc8(can_id, &range);
+    let range = frame::build(id, &range, false, 0)?;
+    Ok(vec![unknown, short, bad_crc, range])
+}
 
 struct Opts {
     bus: String,
@@ -32,6 +66,7 @@ struct Opts {
     kff: f64,
     die_after: Option<u64>,
     hang_after: Option<u64>,
+    garbage_every: Option<u64>,
 }
 
 fn parse() -> Result<Opts, String> {
@@ -41,6 +76,7 @@ fn parse() -> Result<Opts, String> {
         kff: 22.0,
         die_after: None,
         hang_after: None,
+        garbage_every: None,
     };
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
@@ -62,6 +98,13 @@ fn parse() -> Result<Opts, String> {
                         .parse()
                         .map_err(|e| format!("--hang-after-ticks: {e}"))?,
                 )
+            }
+            "--garbage" => {
+                let n: u64 = value()?.parse().map_err(|e| format!("--garbage: {e}"))?;
+                if n == 0 {
+                    return Err("--garbage: must be 1 or more (every N ticks)".into());
+                }
+                o.garbage_every = Some(n);
             }
             other => return Err(format!("unknown argument {other}")),
         }
@@ -112,6 +155,7 @@ fn run(o: &Opts) -> Result<(), Box<dyn std::error::Error>> {
         o.bus, o.kp, o.kff
     );
 
+    let mut genc = Encoder::new(protocol);
     let mut refs = ReferenceAssembler::new();
     // The tick being served, and what of its inputs has arrived.
     let mut tick: Option<u32> = None;
@@ -154,6 +198,11 @@ fn run(o: &Opts) -> Result<(), Box<dyn std::error::Error>> {
         let u = (o.kp * (r.position - position) + o.kff * r.velocity).clamp(-10.0, 10.0);
         if k % 10 == 0 {
             heartbeat(&mut enc, &mut bus, CtrlState::Active)?;
+        }
+        if o.garbage_every.is_some_and(|n| u64::from(k) % n == 0) {
+            for f in garbage(&mut genc)? {
+                bus.send(&f)?;
+            }
         }
         let cmd = ValveCmdMsg {
             volts: [u, 0.0, 0.0],

@@ -101,6 +101,11 @@ pub struct CanReport {
     pub alive_gaps: u64,
     /// Bad frames by kind.
     pub bad_frames: BadFrames,
+    /// Frames the harness could not send (its side bus-off, an injected `bus_off`).
+    pub send_errors: u64,
+    /// Sensor frames the harness did not send because a reading was invalid (NaN: a
+    /// plant `dropout` fault in mode `nan`).
+    pub sensor_frames_withheld: u64,
 }
 
 /// One cylinder's results.
@@ -124,15 +129,35 @@ pub struct CriterionResult {
     pub passed: bool,
 }
 
-/// Something that happened during the run.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// Something that happened during the run: an injected fault, or what the runner saw.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct FaultEvent {
     /// Virtual time, s.
     pub t_s: f64,
-    /// `deadline_miss`, `safe_state`, `controller_exit`, `no_heartbeat`, `crc_error`, ...
+    /// Injected: a bus fault kind (`drop`, ..., `bus_off`) or a plant fault kind (`bias`,
+    /// ..., `leakage_increase`); observed: `deadline_miss`, `safe_state`,
+    /// `controller_exit`, `no_heartbeat`, `crc_error`, ...
     pub kind: String,
     /// Details.
     pub detail: String,
+    /// `bus` or `plant` for an injected fault (absent for what the runner observed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub layer: Option<&'static str>,
+    /// Index of the injected fault in the scenario's `[[faults]]`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fault: Option<usize>,
+    /// Bus fault: the side, `send` (harness -> controller) or `recv`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub direction: Option<String>,
+    /// Bus fault: the frame's id, `0x020`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub id: Option<String>,
+    /// Plant fault: its target (`bucket.position`, `bucket.valve`, `supply`, ...).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub target: Option<String>,
+    /// Plant fault: `on` or `off`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub state: Option<&'static str>,
 }
 
 /// `report.json`.
@@ -174,8 +199,10 @@ pub struct Report {
     pub can: CanReport,
     /// Criteria, evaluated.
     pub criteria: Vec<CriterionResult>,
-    /// Events (at most 50 per kind; the counts in `can` are complete).
+    /// Events (at most 50 per kind; the counts in `can` and `fault_counts` are complete).
     pub faults: Vec<FaultEvent>,
+    /// Every event kind of `faults` and how many times it happened (uncapped).
+    pub fault_counts: BTreeMap<String, u64>,
     /// The run directory.
     #[serde(skip)]
     pub out_dir: PathBuf,
@@ -194,6 +221,7 @@ impl Report {
         cylinders: BTreeMap<String, CylinderReport>,
         can: CanReport,
         faults: Vec<FaultEvent>,
+        fault_counts: BTreeMap<String, u64>,
     ) -> Report {
         let criteria = evaluate(scenario, &cylinders, &can);
         let failed: Vec<&str> = criteria
@@ -231,6 +259,7 @@ impl Report {
             can,
             criteria,
             faults,
+            fault_counts,
             out_dir: PathBuf::new(),
         }
     }
@@ -417,6 +446,20 @@ pub fn summary(report: &Report) -> String {
         c.latency_us.p99,
         c.latency_us.max
     ));
+    let injected: Vec<String> = report
+        .fault_counts
+        .iter()
+        .filter(|(kind, _)| {
+            report
+                .faults
+                .iter()
+                .any(|e| &e.kind == *kind && e.layer.is_some())
+        })
+        .map(|(kind, n)| format!("{kind} {n}"))
+        .collect();
+    if !injected.is_empty() {
+        s.push_str(&format!("  faults injected: {}\n", injected.join(", ")));
+    }
     if !report.criteria.is_empty() {
         s.push_str("  criterion                         value      limit  result\n");
         for k in &report.criteria {

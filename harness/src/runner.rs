@@ -29,6 +29,17 @@
 //! least every 20 ms goes before it). Frames after `Valve_Cmd` arrive after the runner
 //! has moved the clock and would be stamped in the next tick.
 //!
+//! # Faults
+//!
+//! The scenario's bus faults wrap the runner's own side of the bus: the `Host` sits inside
+//! a [`FaultyBus`] (an empty plan passes everything), so what the runner sends and what it
+//! receives pass through the faults on the virtual clock; the start-up handshake and the
+//! clock itself go to the `Host` directly (`inner_mut`). A `bus_off` refusal of a send is
+//! counted (`can.send_errors`), not fatal. Plant faults are switched on and off at the top
+//! of the tick their window opens or closes, before the sensor frames are read. Every
+//! injection becomes a report event (`layer` `bus` or `plant`). A NaN sensor reading (a
+//! `dropout` fault) has no encoding: that frame is withheld and counted.
+//!
 //! # Supervision and the safe state
 //!
 //! Every tick the controller process is polled (`try_wait`); an exit or a signal ends
@@ -41,11 +52,13 @@
 //! SIGINT/SIGTERM end the run as `aborted`. In every case the controller's process
 //! group is stopped and reaped, and the recorders are flushed.
 
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use bench_can::faults::FaultyBus;
+use bench_can::frame::CanAnyFrame;
 use bench_can::protocol::{
     AliveMonitor, BenchMessage, BusProfile, Cylinder, DecodedFrame, Encoder, HeartbeatMsg,
     MotionMsg, PlantFaults, PlantMode, PlantStatusMsg, PressureMsg, Protocol, ProtocolError,
@@ -54,12 +67,12 @@ use bench_can::protocol::{
 use bench_can::virtual_bus::{Host, HostConfig, fresh_name};
 use bench_can::wire_model::WireConfig;
 use bench_can::{BusError, CanBus, OpenError, Received};
-use plant_models::StepError;
+use plant_models::{FaultClass, FaultError, StepError};
 
 use crate::metrics::{Latency, TrackingRecorder};
 use crate::record::{CylinderRow, RecordError, Recorder};
 use crate::report::{BadFrames, CanReport, CylinderReport, FaultEvent, Report, Verdict};
-use crate::scenario::Prepared;
+use crate::scenario::{PlantFault, Prepared};
 use crate::supervise::{ControllerSpec, Ended, SuperviseError, Supervised};
 
 /// Why a run could not be carried out at all (as opposed to a run that ended badly,
@@ -84,6 +97,9 @@ pub enum RunError {
     /// The plant refused a step.
     #[error("plant step failed: {0}")]
     Plant(#[from] StepError),
+    /// The plant refused a scheduled fault (a bug: the schedule was checked against it).
+    #[error("plant fault could not be switched: {0}")]
+    PlantFault(#[from] FaultError),
 }
 
 /// Virtual time the safe state is held (and logged) before the run ends, s.
@@ -110,16 +126,45 @@ struct Counters {
     latency_us: Vec<f64>,
     alive: AliveMonitor,
     events: Vec<FaultEvent>,
+    /// Every event kind and its uncapped count.
+    counts: BTreeMap<String, u64>,
+    send_errors: u64,
+    sensor_withheld: u64,
 }
 
 impl Counters {
     fn event(&mut self, t_s: f64, kind: &str, detail: String) {
-        let same = self.events.iter().filter(|e| e.kind == kind).count();
-        if same < MAX_EVENTS_PER_KIND {
-            self.events.push(FaultEvent {
-                t_s,
-                kind: kind.to_string(),
-                detail,
+        self.push(FaultEvent {
+            t_s,
+            kind: kind.to_string(),
+            detail,
+            ..FaultEvent::default()
+        });
+    }
+
+    /// Records an event: counted always, kept while fewer than [`MAX_EVENTS_PER_KIND`]
+    /// of its kind are.
+    fn push(&mut self, e: FaultEvent) {
+        let n = self.counts.entry(e.kind.clone()).or_insert(0);
+        *n += 1;
+        if *n as usize <= MAX_EVENTS_PER_KIND {
+            self.events.push(e);
+        }
+    }
+
+    /// Moves the bus faults' events into the report's; `index` maps plan order to
+    /// `[[faults]]` order.
+    fn take_bus_events(&mut self, bus: &mut FaultyBus<Host>, index: &[usize]) {
+        for e in bus.take_events() {
+            self.push(FaultEvent {
+                t_s: e.at.as_secs_f64(),
+                kind: e.kind.name().to_string(),
+                detail: e.detail,
+                layer: Some("bus"),
+                fault: index.get(e.fault).copied(),
+                direction: e.direction.map(|d| d.to_string()),
+                id: e.id.map(|id| format!("0x{id:03X}")),
+                ..FaultEvent::default()
             });
         }
     }
@@ -206,6 +251,10 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
         },
     )?;
     host.set_recv_own(true)?;
+    // The harness's side of the bus goes through the scenario's bus faults (an empty
+    // plan passes every frame untouched); windows count from virtual time 0.
+    let schedule = prepared.scenario.faults.clone();
+    let mut bus_faults = FaultyBus::new(host, schedule.bus_plan(sc.seed));
     let names: Vec<String> = prepared.cylinders.iter().map(|c| c.name.clone()).collect();
     let mut rec = Recorder::create(&prepared.out_dir, &interface, &names)?;
     let spec = ControllerSpec {
@@ -241,14 +290,19 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
         latency_us: Vec::with_capacity(ticks as usize),
         alive: AliveMonitor::new(),
         events: Vec::new(),
+        counts: BTreeMap::new(),
+        send_errors: 0,
+        sensor_withheld: 0,
     };
+    let mut plant_on = vec![false; schedule.plant.len()];
     let mut trackers: Vec<TrackingRecorder> =
         vec![TrackingRecorder::default(); prepared.cylinders.len()];
     let wall_start = Instant::now();
 
-    // Start-up: the first heartbeat, within the start-up timeout.
+    // Start-up: the first heartbeat, within the start-up timeout. The handshake bypasses
+    // the bus faults: they act from tick 0 on.
     let mut end = startup(
-        &mut host,
+        bus_faults.inner_mut(),
         &mut ctrl,
         &mut rec,
         &mut counters,
@@ -281,8 +335,26 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
             break;
         }
         let t = k as f64 * period;
-        host.set_virtual_time(k * period_ns);
+        bus_faults.inner_mut().set_virtual_time(k * period_ns);
+        bus_faults.pump();
         let safe = safe_since.is_some();
+        // Plant faults whose window opens or closes at this tick (they show in the
+        // outputs after this tick's step).
+        switch_plant_faults(
+            prepared.plant.as_mut(),
+            &schedule.plant,
+            &mut plant_on,
+            t,
+            period,
+            &mut counters,
+        )?;
+        let active = |sensor: bool| {
+            schedule
+                .plant
+                .iter()
+                .zip(&plant_on)
+                .any(|(f, on)| *on && f.kind.class().is_sensor() == sensor)
+        };
 
         // 1. The plant's frames for tick k.
         let status = PlantStatusMsg {
@@ -292,6 +364,8 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
                 PlantMode::Running
             },
             faults: PlantFaults {
+                sensor: active(true),
+                valve: active(false),
                 ctrl_timeout: safe,
                 ctrl_crc: counters.bad.crc_errors > 0,
                 ..PlantFaults::default()
@@ -300,14 +374,13 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
             estop: false,
         };
         let sync_sent = Instant::now();
-        host.send(
-            &enc.encode(&BenchMessage::Sync(SyncMsg {
-                tick: k as u32,
-                period,
-            }))?
-            .frame,
-        )?;
-        host.send(&enc.encode(&BenchMessage::PlantStatus(status))?.frame)?;
+        let sync = enc.encode(&BenchMessage::Sync(SyncMsg {
+            tick: k as u32,
+            period,
+        }))?;
+        send(&mut bus_faults, &sync.frame, &mut counters)?;
+        let status = enc.encode(&BenchMessage::PlantStatus(status))?;
+        send(&mut bus_faults, &status.frame, &mut counters)?;
         let out = prepared.plant.outputs();
         let get = |i: Option<usize>| i.map_or(0.0, |i| out[i]);
         let mut refs = [ReferenceMsg::default(); 3];
@@ -322,23 +395,52 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
                 rod: get(c.pressure_rod),
                 spool: get(c.spool),
             };
-            host.send(&enc.encode(&BenchMessage::Motion(c.cylinder, motion))?.frame)?;
-            host.send(
-                &enc.encode(&BenchMessage::Pressure(c.cylinder, pressure))?
-                    .frame,
-            )?;
+            // A NaN reading (sensor dropout) has no encoding: that sensor frame is not sent.
+            for (valid, msg) in [
+                (
+                    [motion.position, motion.velocity, motion.force]
+                        .iter()
+                        .all(|v| !v.is_nan()),
+                    BenchMessage::Motion(c.cylinder, motion),
+                ),
+                (
+                    [pressure.cap, pressure.rod, pressure.spool]
+                        .iter()
+                        .all(|v| !v.is_nan()),
+                    BenchMessage::Pressure(c.cylinder, pressure),
+                ),
+            ] {
+                if valid {
+                    let f = enc.encode(&msg)?;
+                    send(&mut bus_faults, &f.frame, &mut counters)?;
+                } else {
+                    counters.sensor_withheld += 1;
+                    counters.event(
+                        t,
+                        "sensor_invalid",
+                        format!(
+                            "{} not sent: a reading is NaN (sensor dropout)",
+                            msg.kind().dbc_name()
+                        ),
+                    );
+                }
+            }
             refs[c.cylinder.index()] = c.reference.sample(t);
         }
         match profile {
             BusProfile::BucketOnly => {
                 for f in enc.encode_reference(Cylinder::Bucket, &refs[0])? {
-                    host.send(&f.frame)?;
+                    send(&mut bus_faults, &f.frame, &mut counters)?;
                 }
             }
             BusProfile::ThreeCylinders => {
-                host.send(&enc.encode(&BenchMessage::RefAll(refs))?.frame)?;
+                let f = enc.encode(&BenchMessage::RefAll(refs))?;
+                send(&mut bus_faults, &f.frame, &mut counters)?;
             }
         }
+
+        // What the faults did to this tick's frames, before what the controller makes of it.
+        counters.take_bus_events(&mut bus_faults, &schedule.bus_index);
 
         // 2. The controller's answer (not waited for in the safe state).
         let deadline = if safe {
@@ -347,7 +449,8 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
             sync_sent + response
         };
         let mut answer = None;
-        while let Some(rx) = host.recv(Some(deadline))? {
+        while let Some(rx) = bus_faults.recv(Some(deadline))? {
+            counters.take_bus_events(&mut bus_faults, &schedule.bus_index);
             rec.frame(&rx)?;
             if rx.own {
                 continue;
@@ -366,6 +469,7 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
                 _ => {}
             }
         }
+        counters.take_bus_events(&mut bus_faults, &schedule.bus_index);
         if !safe {
             match answer {
                 Some(cmd) => {
@@ -445,18 +549,20 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
 
     // The end: tell the controller, stop it, flush.
     if matches!(end, End::Completed) {
-        host.set_virtual_time(k * period_ns);
+        bus_faults.inner_mut().set_virtual_time(k * period_ns);
         let fin = PlantStatusMsg {
             mode: PlantMode::Finished,
             ..PlantStatusMsg::default()
         };
-        host.send(&enc.encode(&BenchMessage::PlantStatus(fin))?.frame)?;
+        let fin = enc.encode(&BenchMessage::PlantStatus(fin))?;
+        send(&mut bus_faults, &fin.frame, &mut counters)?;
         // Only our own echo: what the controller sends after the end is not part of the run.
-        while let Some(rx) = host.try_recv()? {
+        while let Some(rx) = bus_faults.try_recv()? {
             if rx.own {
                 rec.frame(&rx)?;
             }
         }
+        counters.take_bus_events(&mut bus_faults, &schedule.bus_index);
     }
     let (ended, stopped_by_us) = match end {
         // Told `Finished`: a polite controller leaves by itself.
@@ -467,7 +573,7 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
     let wall = wall_start.elapsed().as_secs_f64();
     let sim = k as f64 * period;
 
-    let stats = host.stats();
+    let stats = bus_faults.inner().stats();
     let alive_lost: u64 = [
         bench_can::protocol::MessageKind::ValveCmd,
         bench_can::protocol::MessageKind::Heartbeat,
@@ -504,6 +610,8 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
         frames_from_controller: counters.frames_from_controller,
         alive_gaps: counters.bad.alive_gaps,
         bad_frames: counters.bad.clone(),
+        send_errors: counters.send_errors,
+        sensor_frames_withheld: counters.sensor_withheld,
     };
     let mut report = Report::new(
         &prepared.scenario,
@@ -514,6 +622,7 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
         cylinders,
         can,
         counters.events,
+        counters.counts,
     );
     report.bus = bus;
     report.controller = spec.argv.clone();
@@ -538,6 +647,77 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
     });
     report.out_dir = prepared.out_dir.clone();
     Ok(report)
+}
+
+/// Sends one of the harness's frames through the bus faults. A refusal because the
+/// harness's side is bus-off (an injected `bus_off`) is counted, not fatal.
+fn send(
+    bus: &mut FaultyBus<Host>,
+    frame: &CanAnyFrame,
+    counters: &mut Counters,
+) -> Result<(), RunError> {
+    match bus.send(frame) {
+        Ok(()) => Ok(()),
+        Err(BusError::BusOff { .. }) => {
+            counters.send_errors += 1;
+            Ok(())
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// The fault's parameters in words: `bias = 0.005`.
+fn plant_fault_params(f: &PlantFault) -> String {
+    let v = serde_json::to_value(f.kind).unwrap_or_default();
+    v.as_object()
+        .map(|o| {
+            o.iter()
+                .filter(|(k, _)| *k != "kind")
+                .map(|(k, v)| format!("{k} = {v}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        })
+        .unwrap_or_default()
+}
+
+/// Switches plant faults on at the first tick at or after `start_s` and off at the first
+/// tick at or after `end_s`, recording each switch.
+fn switch_plant_faults(
+    plant: &mut dyn plant_models::Plant,
+    faults: &[PlantFault],
+    on: &mut [bool],
+    t: f64,
+    period: f64,
+    counters: &mut Counters,
+) -> Result<(), RunError> {
+    // Half a period of tolerance: `start_s = 0.3` is tick 150 at 2 ms, however 0.3 rounds.
+    let eps = 0.5 * period;
+    for (i, f) in faults.iter().enumerate() {
+        let want = t + eps >= f.start_s && f.end_s.is_none_or(|e| t + eps < e);
+        if want == on[i] {
+            continue;
+        }
+        let class: FaultClass = f.kind.class();
+        let params = plant_fault_params(f);
+        if want {
+            plant.set_fault(&f.target, f.kind)?;
+        } else {
+            plant.clear_fault(&f.target, class)?;
+        }
+        on[i] = want;
+        let state = if want { "on" } else { "off" };
+        counters.push(FaultEvent {
+            t_s: t,
+            kind: class.name().to_string(),
+            detail: format!("{class} {state} on {} ({params})", f.target),
+            layer: Some("plant"),
+            fault: Some(f.index),
+            target: Some(f.target.clone()),
+            state: Some(state),
+            ..FaultEvent::default()
+        });
+    }
+    Ok(())
 }
 
 /// Waits for the controller's first heartbeat. `Some(end)` if the run ends here.

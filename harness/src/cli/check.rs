@@ -32,12 +32,15 @@ pub fn run(a: Args) -> CliResult {
             let _ = std::fs::remove_dir_all(&probe);
             let p = p.input()?;
             let cyl: Vec<&str> = p.cylinders.iter().map(|c| c.name.as_str()).collect();
+            let f = &p.scenario.faults;
             println!(
-                "{}: scenario `{name}` is valid: plant {}, cylinders {}, {ticks} ticks, controller {}",
+                "{}: scenario `{name}` is valid: plant {}, cylinders {}, {ticks} ticks, controller {}, faults {} bus + {} plant",
                 a.file.display(),
                 p.scenario.file.plant.name,
                 cyl.join(", "),
-                p.controller_argv[0]
+                p.controller_argv[0],
+                f.bus.len(),
+                f.plant.len()
             );
             Ok(())
         }

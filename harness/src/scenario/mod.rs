@@ -9,18 +9,21 @@
 //!
 //! 1. [`Scenario::load`]: syntax, types, unknown and missing fields, values (period > 0,
 //!    duration > 0, timeouts > 0, finite reference parameters), the mode (`realtime` is
-//!    accepted by the schema and refused as not yet implemented).
+//!    accepted by the schema and refused as not yet implemented), the fault schedule
+//!    (`[[faults]]`: layer, kind, each kind's fields, windows; see [`faults`]).
 //! 2. [`Scenario::prepare`]: the things that need the world — the plant is built from the
 //!    registry with its parameter file, the wiring is checked (every referenced cylinder
 //!    has its ports on the plant and its frames in the bench protocol), each reference
 //!    stays inside the plant's declared `<cyl>.position` range over the whole run, the
 //!    controller's program exists (resolved through `PATH` like a shell), and the output
-//!    directory can be written.
+//!    directory can be written; each plant fault's target exists on the plant and takes
+//!    its kind ([`faults`]).
 //!
 //! Why refuse early: a HIL run that fails after 40 minutes because of a typo in a field
 //! name, or one that silently ignores a misspelt criterion and passes, is worse than no
 //! run. A CI job should get exit 2 and a line it can click.
 
+pub mod faults;
 pub mod signal;
 
 use std::collections::BTreeMap;
@@ -32,6 +35,7 @@ use bench_can::protocol::Cylinder;
 use plant_models::config::{FieldError, Validator};
 use plant_models::{ConfigError, ParamDoc, Plant, Registry, RegistryError};
 
+pub use faults::{FaultSchedule, PlantFault};
 pub use signal::{Disturbance, Reference, Sample, StepPoint};
 
 /// Why a scenario cannot run. Every variant is the user's input (exit 2).
@@ -211,6 +215,9 @@ pub struct ScenarioFile {
     /// `[criteria.<cylinder>]` and `[criteria.can]`.
     #[serde(default)]
     pub criteria: BTreeMap<String, toml::Table>,
+    /// `[[faults]]`: the fault schedule, checked into [`Scenario::faults`].
+    #[serde(default)]
+    pub faults: Vec<toml::Table>,
 }
 
 fn default_bus() -> String {
@@ -247,6 +254,8 @@ pub struct Scenario {
     pub cylinder_criteria: BTreeMap<String, CylinderCriteria>,
     /// Bus criteria.
     pub can_criteria: CanCriteria,
+    /// The fault schedule (`[[faults]]`).
+    pub faults: FaultSchedule,
     doc: ParamDoc,
 }
 
@@ -397,11 +406,13 @@ impl Scenario {
                 cylinder_criteria.insert(key.clone(), c);
             }
         }
+        let faults = faults::parse(path, &file.faults)?;
         Ok(Scenario {
             path: path.to_path_buf(),
             file,
             cylinder_criteria,
             can_criteria,
+            faults,
             doc,
         })
     }
@@ -488,6 +499,7 @@ impl Scenario {
         plant.reseed(self.file.seed);
 
         let cylinders = self.wire(plant.as_ref())?;
+        faults::check_targets(&self.path, &self.faults, plant.as_ref())?;
         self.check_bus()?;
 
         let cwd = self
@@ -631,12 +643,13 @@ impl Scenario {
 }
 
 /// Sections of the file: a serde error placed on one of these is inside it.
-const SECTIONS: [&str; 5] = [
+const SECTIONS: [&str; 6] = [
     "plant",
     "controller",
     "reference",
     "disturbance",
     "criteria",
+    "faults",
 ];
 
 /// Serde reports a missing field at the span of the table that lacks it, which the

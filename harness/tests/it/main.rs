@@ -4,4 +4,5 @@ mod bus;
 mod check;
 mod common;
 mod decode;
+mod faults;
 mod run;
