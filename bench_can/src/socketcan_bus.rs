@@ -95,6 +95,54 @@ impl SocketCanBus {
         }
     }
 
+    /// One `recvmsg`: the frame, its `SCM_TIMESTAMPNS` receive time (ns since the
+    /// epoch), and whether the kernel flagged it `MSG_CONFIRM` (our own frame, echoed
+    /// because receive-own-messages is on). The socketcan crate does not expose the
+    /// message flags, hence the raw call.
+    fn read_raw(&self) -> Result<(CanAnyFrame, u64, bool), BusError> {
+        let mut buf = [0u8; crate::frame::CANFD_MTU];
+        let mut iov = libc::iovec {
+            iov_base: buf.as_mut_ptr().cast(),
+            iov_len: buf.len(),
+        };
+        // Room for one timespec cmsg and more; u64 for alignment.
+        let mut control = [0u64; 16];
+        // SAFETY: a zeroed msghdr is valid; the pointers below outlive the call.
+        let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+        msg.msg_iov = &mut iov;
+        msg.msg_iovlen = 1;
+        msg.msg_control = control.as_mut_ptr().cast();
+        msg.msg_controllen = std::mem::size_of_val(&control) as _;
+        // SAFETY: `msg` describes valid buffers owned by this frame.
+        let n = unsafe { libc::recvmsg(self.socket.as_raw_fd(), &mut msg, 0) };
+        if n < 0 {
+            return Err(self.io(io::Error::last_os_error()));
+        }
+        let frame = crate::frame::from_raw_bytes(&buf[..n as usize]).map_err(|source| {
+            BusError::RawFrame {
+                bus: self.name.clone(),
+                source,
+            }
+        })?;
+        let mut ns = 0u64;
+        // SAFETY: standard cmsg walk over the control buffer the kernel filled.
+        unsafe {
+            let mut c = libc::CMSG_FIRSTHDR(&msg);
+            while !c.is_null() {
+                if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
+                    let ts: libc::timespec =
+                        std::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<libc::timespec>());
+                    ns = ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64;
+                }
+                c = libc::CMSG_NXTHDR(&msg, c);
+            }
+        }
+        if ns == 0 {
+            ns = Timestamp::wall_now().0;
+        }
+        Ok((frame, ns, msg.msg_flags & libc::MSG_CONFIRM != 0))
+    }
+
     fn track_state(&mut self, frame: &CanAnyFrame) {
         if let CanAnyFrame::Error(e) = frame {
             let class = e.error_bits() & !ERR_FLAG;
@@ -156,19 +204,12 @@ impl CanBus for SocketCanBus {
                 }
                 continue;
             }
-            let (frame, t) = self
-                .socket
-                .read_frame_with_timestamp()
-                .map_err(|e| self.io(e))?;
+            let (frame, ns, own) = self.read_raw()?;
             self.track_state(&frame);
-            let ns = t
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_nanos() as u64)
-                .unwrap_or(0);
             return Ok(Some(Received {
                 frame,
                 timestamp: Timestamp(ns),
-                own: false,
+                own,
             }));
         }
     }

@@ -50,7 +50,7 @@ pub fn passed(deadline: Option<Instant>) -> bool {
 /// virtualised machine, which would dominate a lockstep tick whose answer comes back
 /// within microseconds. A short spin catches that answer without a wake-up; past it,
 /// the participant blocks as usual, so an idle bus costs no CPU. Set by
-/// `HIL_VBUS_SPIN_US` (0 disables; default 50).
+/// `HIL_VBUS_SPIN_US` (0 disables; default 200: long enough to bridge the harness's own work between two lockstep ticks).
 pub fn spin_window() -> std::time::Duration {
     use std::sync::OnceLock;
     static SPIN: OnceLock<std::time::Duration> = OnceLock::new();
@@ -58,7 +58,7 @@ pub fn spin_window() -> std::time::Duration {
         let us = std::env::var("HIL_VBUS_SPIN_US")
             .ok()
             .and_then(|v| v.parse().ok())
-            .unwrap_or(50u64);
+            .unwrap_or(200u64);
         std::time::Duration::from_micros(us)
     })
 }

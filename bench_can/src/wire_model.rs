@@ -61,8 +61,34 @@ impl FrameBits {
     }
 }
 
+/// A frame's bits before stuffing, on the stack: the wire model runs for every frame
+/// of every tick, and a heap vector per frame showed up in profiles of lockstep runs.
+struct Bits {
+    buf: [bool; 768],
+    len: usize,
+}
+
+impl Bits {
+    fn new() -> Self {
+        Bits {
+            buf: [false; 768],
+            len: 0,
+        }
+    }
+    fn push(&mut self, b: bool) {
+        self.buf[self.len] = b;
+        self.len += 1;
+    }
+    fn as_slice(&self) -> &[bool] {
+        &self.buf[..self.len]
+    }
+    fn len(&self) -> usize {
+        self.len
+    }
+}
+
 /// Appends the `n` low bits of `v`, most significant first.
-fn push_bits(bits: &mut Vec<bool>, v: u64, n: u32) {
+fn push_bits(bits: &mut Bits, v: u64, n: u32) {
     for i in (0..n).rev() {
         bits.push((v >> i) & 1 == 1);
     }
@@ -124,7 +150,7 @@ fn dlc_code(len: usize) -> u64 {
 }
 
 /// The arbitration field's leading bits (id and the flag bits that take part).
-fn header_bits(bits: &mut Vec<bool>, word: u32, fd: bool) {
+fn header_bits(bits: &mut Bits, word: u32, fd: bool) {
     let extended = word & EFF_FLAG != 0;
     let remote = !fd && word & RTR_FLAG != 0;
     bits.push(false); // SOF
@@ -149,7 +175,7 @@ fn header_bits(bits: &mut Vec<bool>, word: u32, fd: bool) {
 pub fn frame_bits(frame: &CanAnyFrame) -> FrameBits {
     let word = frame::id_word(frame);
     let data = frame::payload(frame);
-    let mut bits = Vec::with_capacity(64 + 8 * data.len());
+    let mut bits = Bits::new();
     match frame {
         CanAnyFrame::Fd(f) => {
             header_bits(&mut bits, word, true);
@@ -163,7 +189,7 @@ pub fn frame_bits(frame: &CanAnyFrame) -> FrameBits {
             for &b in data {
                 push_bits(&mut bits, u64::from(b), 8);
             }
-            let dynamic = count_stuff_bits(&bits);
+            let dynamic = count_stuff_bits(bits.as_slice());
             // Stuff count: fixed stuff bit + 3-bit Gray count + parity; then the CRC with a
             // fixed stuff bit before its first bit and after every fourth.
             let crc_len: u32 = if data.len() <= 16 { 17 } else { 21 };
@@ -201,9 +227,9 @@ pub fn frame_bits(frame: &CanAnyFrame) -> FrameBits {
                     push_bits(&mut bits, u64::from(b), 8);
                 }
             }
-            let crc = crc_bits(&bits, 0x4599, 15);
+            let crc = crc_bits(bits.as_slice(), 0x4599, 15);
             push_bits(&mut bits, u64::from(crc), 15);
-            let stuff = count_stuff_bits(&bits);
+            let stuff = count_stuff_bits(bits.as_slice());
             let tail = 1 + 1 + 1 + 7 + 3;
             FrameBits {
                 nominal: bits.len() as u32 + stuff + tail,

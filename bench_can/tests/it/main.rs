@@ -7,4 +7,5 @@ mod faults;
 mod log;
 mod protocol;
 mod socketcan;
+mod vcan;
 mod virtual_bus;
