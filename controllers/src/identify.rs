@@ -336,6 +336,24 @@ pub fn fit_integrating(
     Ok(g)
 }
 
+/// A pseudo-random binary sequence of +-1, `n` samples, each level held `hold` samples
+/// (16-bit Fibonacci LFSR, taps 16, 14, 13, 11: period 65535). Holding longer moves its
+/// energy to lower frequencies; choose `hold` so that `1/(hold*dt)` is above the band to
+/// identify. Deterministic from `seed` (must not be 0).
+pub fn prbs(n: usize, hold: usize, seed: u16) -> Vec<f64> {
+    let mut lfsr = if seed == 0 { 0xACE1 } else { seed };
+    let hold = hold.max(1);
+    (0..n)
+        .map(|i| {
+            if i % hold == 0 {
+                let bit = (lfsr ^ (lfsr >> 2) ^ (lfsr >> 3) ^ (lfsr >> 5)) & 1;
+                lfsr = (lfsr >> 1) | (bit << 15);
+            }
+            if lfsr & 1 == 1 { 1.0 } else { -1.0 }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -362,16 +380,7 @@ mod tests {
     }
 
     fn prbs(n: usize, hold: usize) -> Vec<f64> {
-        let mut lfsr: u16 = 0xACE1;
-        (0..n)
-            .map(|i| {
-                if i % hold == 0 {
-                    let bit = (lfsr ^ (lfsr >> 2) ^ (lfsr >> 3) ^ (lfsr >> 5)) & 1;
-                    lfsr = (lfsr >> 1) | (bit << 15);
-                }
-                if lfsr & 1 == 1 { 1.0 } else { -1.0 }
-            })
-            .collect()
+        super::prbs(n, hold, 0xACE1)
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Identification of the real bench_cylinder plant against the paper's G1 and G2.
 
-use controllers::identify::{fit_integrating, fit_second_order};
+use controllers::identify::{fit_integrating, fit_second_order, prbs};
 use plant_models::bench_cylinder::{input, out};
 use plant_models::{ParamDoc, Plant, Registry};
 
@@ -11,19 +11,6 @@ const PLANT_ZETA: f64 = 0.0737;
 /// Amplifier gain (A/V) and full spool stroke (m) of the plant: spool in m = s * stroke.
 const AMP: f64 = 0.03;
 const SPOOL_STROKE: f64 = 0.0187532;
-
-fn prbs(n: usize, hold: usize, seed: u16) -> Vec<f64> {
-    let mut lfsr = seed;
-    (0..n)
-        .map(|i| {
-            if i % hold == 0 {
-                let bit = (lfsr ^ (lfsr >> 2) ^ (lfsr >> 3) ^ (lfsr >> 5)) & 1;
-                lfsr = (lfsr >> 1) | (bit << 15);
-            }
-            if lfsr & 1 == 1 { 1.0 } else { -1.0 }
-        })
-        .collect()
-}
 
 #[test]
 fn identifies_the_valve_and_the_hydraulic_mode_of_bench_cylinder() {
