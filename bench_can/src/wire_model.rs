@@ -61,26 +61,32 @@ impl FrameBits {
     }
 }
 
-/// A frame's bits before stuffing, on the stack: the wire model runs for every frame
-/// of every tick, and a heap vector per frame showed up in profiles of lockstep runs.
+/// A frame's bits before stuffing, packed on the stack: the wire model runs for every
+/// frame of every tick, and a heap vector (then a byte per bit) per frame showed up in
+/// profiles of lockstep runs.
 struct Bits {
-    buf: [bool; 768],
+    words: [u64; 10],
     len: usize,
 }
 
 impl Bits {
     fn new() -> Self {
         Bits {
-            buf: [false; 768],
+            words: [0; 10],
             len: 0,
         }
     }
     fn push(&mut self, b: bool) {
-        self.buf[self.len] = b;
+        if b {
+            self.words[self.len / 64] |= 1 << (63 - self.len % 64);
+        }
         self.len += 1;
     }
-    fn as_slice(&self) -> &[bool] {
-        &self.buf[..self.len]
+    fn get(&self, i: usize) -> bool {
+        self.words[i / 64] >> (63 - i % 64) & 1 == 1
+    }
+    fn iter(&self) -> impl Iterator<Item = bool> + '_ {
+        (0..self.len).map(|i| self.get(i))
     }
     fn len(&self) -> usize {
         self.len
@@ -95,7 +101,7 @@ fn push_bits(bits: &mut Bits, v: u64, n: u32) {
 }
 
 /// CRC over a bit sequence (the CAN CRCs are bit-serial, MSB first, init 0).
-fn crc_bits(bits: &[bool], poly: u32, width: u32) -> u32 {
+fn crc_bits(bits: impl Iterator<Item = bool>, poly: u32, width: u32) -> u32 {
     let top = 1u32 << (width - 1);
     let mask = if width == 32 {
         u32::MAX
@@ -103,7 +109,7 @@ fn crc_bits(bits: &[bool], poly: u32, width: u32) -> u32 {
         (1u32 << width) - 1
     };
     let mut crc = 0u32;
-    for &b in bits {
+    for b in bits {
         let fb = ((crc & top) != 0) ^ b;
         crc = (crc << 1) & mask;
         if fb {
@@ -114,11 +120,11 @@ fn crc_bits(bits: &[bool], poly: u32, width: u32) -> u32 {
 }
 
 /// Number of stuff bits the transmitter inserts into `bits`.
-fn count_stuff_bits(bits: &[bool]) -> u32 {
+fn count_stuff_bits(bits: impl Iterator<Item = bool>) -> u32 {
     let mut stuff = 0;
     let mut last = None;
     let mut run = 0;
-    for &b in bits {
+    for b in bits {
         if Some(b) == last {
             run += 1;
         } else {
@@ -189,7 +195,7 @@ pub fn frame_bits(frame: &CanAnyFrame) -> FrameBits {
             for &b in data {
                 push_bits(&mut bits, u64::from(b), 8);
             }
-            let dynamic = count_stuff_bits(bits.as_slice());
+            let dynamic = count_stuff_bits(bits.iter());
             // Stuff count: fixed stuff bit + 3-bit Gray count + parity; then the CRC with a
             // fixed stuff bit before its first bit and after every fourth.
             let crc_len: u32 = if data.len() <= 16 { 17 } else { 21 };
@@ -227,9 +233,9 @@ pub fn frame_bits(frame: &CanAnyFrame) -> FrameBits {
                     push_bits(&mut bits, u64::from(b), 8);
                 }
             }
-            let crc = crc_bits(bits.as_slice(), 0x4599, 15);
+            let crc = crc_bits(bits.iter(), 0x4599, 15);
             push_bits(&mut bits, u64::from(crc), 15);
-            let stuff = count_stuff_bits(bits.as_slice());
+            let stuff = count_stuff_bits(bits.iter());
             let tail = 1 + 1 + 1 + 7 + 3;
             FrameBits {
                 nominal: bits.len() as u32 + stuff + tail,
