@@ -112,10 +112,22 @@ const FINISH_WAIT: Duration = Duration::from_millis(500);
 const STOP_GRACE: Duration = Duration::from_millis(1000);
 
 /// Options of one run that are not in the scenario.
-#[derive(Debug, Default)]
+#[derive(Default)]
 pub struct RunOptions<'a> {
     /// Set by a signal handler: stop and report `aborted`.
     pub stop: Option<&'a AtomicBool>,
+    /// Called after every tick with (ticks done, ticks in all), e.g. for a progress bar.
+    /// It must be cheap: it runs inside the tick loop.
+    pub progress: Option<&'a dyn Fn(u64, u64)>,
+}
+
+impl std::fmt::Debug for RunOptions<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RunOptions")
+            .field("stop", &self.stop)
+            .field("progress", &self.progress.is_some())
+            .finish()
+    }
 }
 
 struct Counters {
@@ -543,6 +555,9 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
         rec.signals(t, safe_since.is_some(), &rows)?;
         prepared.plant.step(period, &inputs)?;
         k += 1;
+        if let Some(p) = opts.progress {
+            p(k, ticks);
+        }
     }
     let loop_wall = tick_loop_start.elapsed().as_secs_f64();
     let end = end.unwrap_or(End::Completed);

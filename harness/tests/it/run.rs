@@ -363,3 +363,19 @@ fn the_shipped_bucket_step_passes_with_the_reference_controller() {
     assert_eq!(f(&r["can"]["deadline_misses"]), 0.0);
     assert!(d.stdout.contains("verdict PASS"), "{}", d.stdout);
 }
+
+#[test]
+fn an_unknown_or_unimplemented_mode_is_invalid_input() {
+    let sc = workspace().join("fixtures/scenarios/bucket_step.toml");
+    let d = run_for(&["run", sc.to_str().unwrap(), "--mode", "fast"], T);
+    assert_eq!(d.code, Some(2), "{}", d.stderr);
+    assert!(
+        d.stderr
+            .contains("--mode fast: unknown mode; valid: lockstep, realtime"),
+        "{}",
+        d.stderr
+    );
+    let d = run_for(&["run", sc.to_str().unwrap(), "--mode", "realtime"], T);
+    assert_eq!(d.code, Some(2), "{}", d.stderr);
+    assert!(d.stderr.contains("not implemented yet"), "{}", d.stderr);
+}
