@@ -9,13 +9,16 @@
 //! ```
 //!
 //! Prints the median and 99th percentile of: encoding one frame of each bench message,
-//! decoding it (all checks: id, length, CRC, ranges), and a whole `ThreeCylinders` tick
-//! (every frame of the profile encoded and decoded).
+//! decoding it (all checks: id, length, CRC, ranges), its exact length on the wire
+//! ([`frame_bits`]: stuff bits over the real CRC, which the virtual bus computes for every
+//! frame it carries), and a whole `ThreeCylinders` tick (every frame of the profile
+//! encoded and decoded).
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use bench_can::protocol::{BenchMessage, BusProfile, Encoder, MessageKind, Protocol};
+use bench_can::wire_model::frame_bits;
 
 fn stats(mut samples: Vec<Duration>) -> (Duration, Duration) {
     samples.sort();
@@ -43,8 +46,8 @@ fn time<F: FnMut()>(runs: usize, batch: u32, mut f: F) -> (Duration, Duration) {
 fn main() {
     let p = Protocol::bench();
     println!(
-        "{:<18} {:>12} {:>12} {:>12} {:>12}",
-        "message", "enc median", "enc p99", "dec median", "dec p99"
+        "{:<18} {:>12} {:>12} {:>12} {:>12} {:>12}",
+        "message", "enc median", "enc p99", "dec median", "dec p99", "wire bits"
     );
     for kind in MessageKind::ALL {
         let m = BenchMessage::sample(kind);
@@ -55,13 +58,17 @@ fn main() {
         let (dm, dp) = time(2000, 50, || {
             black_box(p.decode(black_box(&frame)).expect("decode"));
         });
+        let (wm, _) = time(2000, 50, || {
+            black_box(frame_bits(black_box(&frame)));
+        });
         println!(
-            "{:<18} {:>12.2?} {:>12.2?} {:>12.2?} {:>12.2?}",
+            "{:<18} {:>12.2?} {:>12.2?} {:>12.2?} {:>12.2?} {:>12.2?}",
             kind.dbc_name(),
             em,
             ep,
             dm,
-            dp
+            dp,
+            wm
         );
     }
     let entries = p.profile(BusProfile::ThreeCylinders).expect("profile");

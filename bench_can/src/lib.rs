@@ -16,6 +16,7 @@
 //!   and encoded/decoded through the parsed DBC, with alive counters and CRC-8.
 //! * [`log`] — candump logs (`(sec.usec) iface id#data`), read and written, so runs open
 //!   in canplayer, python-can and cantools.
+//! * [`socketcand`] — a socketcand (raw mode) server on any bus, for python-can clients.
 //! * [`faults`] — bus faults as decorators on any bus (drop, delay, duplicate, reorder,
 //!   corrupt, freeze, silence, flood, bus-off), scheduled by time window, seeded.
 //!
@@ -43,6 +44,7 @@ pub mod frame;
 pub mod log;
 pub mod registry;
 pub mod socketcan_bus;
+pub mod socketcand;
 mod sys;
 pub mod virtual_bus;
 pub mod wire_model;

@@ -61,32 +61,60 @@ impl FrameBits {
     }
 }
 
-/// A frame's bits before stuffing, packed on the stack: the wire model runs for every
-/// frame of every tick, and a heap vector (then a byte per bit) per frame showed up in
-/// profiles of lockstep runs.
+/// A frame's bits before stuffing, packed on the stack, most significant bit first: the
+/// wire model runs for every frame of every tick, and a heap vector (then a byte per
+/// bit) per frame showed up in profiles of lockstep runs. Bits are appended a field at
+/// a time (data a whole 64-bit word at a time), the CRC is taken a byte at a time from
+/// a table, and the stuff bits are counted in one pass over the words: the lockstep
+/// benchmark (harness/benches/lockstep.rs) runs this for every frame.
 struct Bits {
-    words: [u64; 10],
+    /// One spare word past the longest frame (a CAN FD frame of 64 bytes is under 600
+    /// bits), so that a field never writes out of bounds.
+    words: [u64; 11],
     len: usize,
 }
 
 impl Bits {
     fn new() -> Self {
         Bits {
-            words: [0; 10],
+            words: [0; 11],
             len: 0,
         }
     }
     fn push(&mut self, b: bool) {
-        if b {
-            self.words[self.len / 64] |= 1 << (63 - self.len % 64);
+        self.push_bits(u64::from(b), 1);
+    }
+    /// Appends the `n` (1..=64) low bits of `v`, most significant first.
+    fn push_bits(&mut self, v: u64, n: u32) {
+        debug_assert!((1..=64).contains(&n));
+        let v = if n == 64 { v } else { v & ((1u64 << n) - 1) };
+        let (w, off) = (self.len / 64, (self.len % 64) as u32);
+        // The field's bits go to positions off .. off + n of word w (MSB = 0) and on.
+        if off + n <= 64 {
+            self.words[w] |= v << (64 - off - n);
+        } else {
+            let spill = off + n - 64;
+            self.words[w] |= v >> spill;
+            self.words[w + 1] |= v << (64 - spill);
         }
-        self.len += 1;
+        self.len += n as usize;
+    }
+    /// Appends bytes, eight at a time.
+    fn push_bytes(&mut self, data: &[u8]) {
+        let mut chunks = data.chunks_exact(8);
+        for c in &mut chunks {
+            self.push_bits(u64::from_be_bytes(c.try_into().expect("8 bytes")), 64);
+        }
+        for &b in chunks.remainder() {
+            self.push_bits(u64::from(b), 8);
+        }
     }
     fn get(&self, i: usize) -> bool {
         self.words[i / 64] >> (63 - i % 64) & 1 == 1
     }
-    fn iter(&self) -> impl Iterator<Item = bool> + '_ {
-        (0..self.len).map(|i| self.get(i))
+    /// Byte `j` of the bit sequence (bits `8j .. 8j + 8`).
+    fn byte(&self, j: usize) -> u8 {
+        (self.words[j / 8] >> (56 - 8 * (j % 8))) as u8
     }
     fn len(&self) -> usize {
         self.len
@@ -95,48 +123,116 @@ impl Bits {
 
 /// Appends the `n` low bits of `v`, most significant first.
 fn push_bits(bits: &mut Bits, v: u64, n: u32) {
-    for i in (0..n).rev() {
-        bits.push((v >> i) & 1 == 1);
-    }
+    bits.push_bits(v, n);
 }
 
-/// CRC over a bit sequence (the CAN CRCs are bit-serial, MSB first, init 0).
-fn crc_bits(bits: impl Iterator<Item = bool>, poly: u32, width: u32) -> u32 {
-    let top = 1u32 << (width - 1);
-    let mask = if width == 32 {
-        u32::MAX
-    } else {
-        (1u32 << width) - 1
-    };
+/// Polynomial of the classical CAN CRC-15 (x^15 + x^14 + x^10 + x^8 + x^7 + x^4 + x^3 + 1).
+const CRC15_POLY: u32 = 0x4599;
+
+/// The CRC-15 of each byte value (MSB first, init 0): the byte-at-a-time table.
+const CRC15_TABLE: [u16; 256] = {
+    let mut t = [0u16; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut crc = (i as u32) << 7;
+        let mut k = 0;
+        while k < 8 {
+            crc = if crc & 0x4000 != 0 {
+                ((crc << 1) ^ CRC15_POLY) & 0x7FFF
+            } else {
+                (crc << 1) & 0x7FFF
+            };
+            k += 1;
+        }
+        t[i] = crc as u16;
+        i += 1;
+    }
+    t
+};
+
+/// The classical CAN CRC-15 over all of `bits` (bit-serial definition: MSB first, init
+/// 0), whole bytes through [`CRC15_TABLE`], the last few bits one by one.
+fn crc15(bits: &Bits) -> u32 {
     let mut crc = 0u32;
-    for b in bits {
-        let fb = ((crc & top) != 0) ^ b;
-        crc = (crc << 1) & mask;
+    let whole = bits.len() / 8;
+    for j in 0..whole {
+        let idx = ((crc >> 7) ^ u32::from(bits.byte(j))) & 0xFF;
+        crc = ((crc << 8) ^ u32::from(CRC15_TABLE[idx as usize])) & 0x7FFF;
+    }
+    for i in whole * 8..bits.len() {
+        let fb = (crc & 0x4000 != 0) ^ bits.get(i);
+        crc = (crc << 1) & 0x7FFF;
         if fb {
-            crc ^= poly;
+            crc ^= CRC15_POLY;
         }
     }
-    crc & mask
+    crc
 }
 
-/// Number of stuff bits the transmitter inserts into `bits`.
-fn count_stuff_bits(bits: impl Iterator<Item = bool>) -> u32 {
-    let mut stuff = 0;
-    let mut last = None;
-    let mut run = 0;
-    for b in bits {
-        if Some(b) == last {
-            run += 1;
-        } else {
-            last = Some(b);
-            run = 1;
+/// The bit-stuffing state between two bits: 0 before the first bit, else
+/// `1 + 4 * last + (run - 1)` for the value of the current run and its length 1..=4 (a
+/// run never stays at five: the stuff bit ends it).
+type StuffState = u8;
+
+/// One bit through the stuffing rule: the next state, and whether a stuff bit follows.
+/// This is the definition; [`STUFF_TABLE`] applies it eight bits at a time.
+const fn stuff_step(s: StuffState, b: u8) -> (StuffState, bool) {
+    if s == 0 {
+        return (1 + 4 * b, false);
+    }
+    let last = (s - 1) / 4;
+    let run = (s - 1) % 4 + 1;
+    if b != last {
+        return (1 + 4 * b, false);
+    }
+    if run + 1 == 5 {
+        // The stuff bit is the complement and starts a new run of length one.
+        (1 + 4 * (1 - b), true)
+    } else {
+        (1 + 4 * b + run, false)
+    }
+}
+
+/// For each state and input byte (MSB first): the state after the byte in the low four
+/// bits, the stuff bits inserted within it (at most two) in the high four.
+const STUFF_TABLE: [[u8; 256]; 9] = {
+    let mut t = [[0u8; 256]; 9];
+    let mut s = 0;
+    while s < 9 {
+        let mut byte = 0;
+        while byte < 256 {
+            let (mut state, mut count) = (s as u8, 0u8);
+            let mut k = 0;
+            while k < 8 {
+                let (next, stuffed) = stuff_step(state, ((byte >> (7 - k)) & 1) as u8);
+                state = next;
+                count += stuffed as u8;
+                k += 1;
+            }
+            t[s][byte] = state | (count << 4);
+            byte += 1;
         }
-        if run == 5 {
-            stuff += 1;
-            // The stuff bit is the complement and starts a new run of length one.
-            last = Some(!b);
-            run = 1;
-        }
+        s += 1;
+    }
+    t
+};
+
+/// Number of stuff bits the transmitter inserts into `bits`: after five equal bits a
+/// complementary bit, which itself starts the next run. A byte at a time through
+/// [`STUFF_TABLE`] (no per-bit branches to mispredict), the last few bits one by one.
+fn count_stuff_bits(bits: &Bits) -> u32 {
+    let mut stuff = 0u32;
+    let mut state: StuffState = 0;
+    let whole = bits.len() / 8;
+    for j in 0..whole {
+        let e = STUFF_TABLE[state as usize][bits.byte(j) as usize];
+        state = e & 0x0F;
+        stuff += u32::from(e >> 4);
+    }
+    for i in whole * 8..bits.len() {
+        let (next, stuffed) = stuff_step(state, u8::from(bits.get(i)));
+        state = next;
+        stuff += u32::from(stuffed);
     }
     stuff
 }
@@ -192,10 +288,8 @@ pub fn frame_bits(frame: &CanAnyFrame) -> FrameBits {
             let nominal_header = bits.len() as u32;
             bits.push(f.is_esi());
             push_bits(&mut bits, dlc_code(data.len()), 4);
-            for &b in data {
-                push_bits(&mut bits, u64::from(b), 8);
-            }
-            let dynamic = count_stuff_bits(bits.iter());
+            bits.push_bytes(data);
+            let dynamic = count_stuff_bits(&bits);
             // Stuff count: fixed stuff bit + 3-bit Gray count + parity; then the CRC with a
             // fixed stuff bit before its first bit and after every fourth.
             let crc_len: u32 = if data.len() <= 16 { 17 } else { 21 };
@@ -229,13 +323,11 @@ pub fn frame_bits(frame: &CanAnyFrame) -> FrameBits {
             bits.push(false); // r0
             push_bits(&mut bits, dlc_code(frame::len_field(frame)), 4);
             if !matches!(frame, CanAnyFrame::Remote(_)) {
-                for &b in data {
-                    push_bits(&mut bits, u64::from(b), 8);
-                }
+                bits.push_bytes(data);
             }
-            let crc = crc_bits(bits.iter(), 0x4599, 15);
+            let crc = crc15(&bits);
             push_bits(&mut bits, u64::from(crc), 15);
-            let stuff = count_stuff_bits(bits.iter());
+            let stuff = count_stuff_bits(&bits);
             let tail = 1 + 1 + 1 + 7 + 3;
             FrameBits {
                 nominal: bits.len() as u32 + stuff + tail,
@@ -410,6 +502,85 @@ mod tests {
         assert!(tf < ts * 6 / 10, "brs {tf} vs {ts}");
         // 64 bytes = 512 data bits, so well over 512 us without BRS at 1 Mbit/s.
         assert!(ts > 512_000);
+    }
+
+    /// A reproducible stream of pseudo-random words (SplitMix64).
+    fn random_words(seed: u64) -> impl Iterator<Item = u64> {
+        let mut x = seed;
+        std::iter::repeat_with(move || {
+            x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = x;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        })
+    }
+
+    /// The definitions, one bit at a time: what the fast paths must agree with.
+    fn serial_crc15(bits: &[bool]) -> u32 {
+        let mut crc = 0u32;
+        for &b in bits {
+            let fb = (crc & 0x4000 != 0) ^ b;
+            crc = (crc << 1) & 0x7FFF;
+            if fb {
+                crc ^= CRC15_POLY;
+            }
+        }
+        crc
+    }
+
+    fn serial_stuff(bits: &[bool]) -> u32 {
+        let (mut stuff, mut last, mut run) = (0, None, 0);
+        for &b in bits {
+            if Some(b) == last {
+                run += 1;
+            } else {
+                last = Some(b);
+                run = 1;
+            }
+            if run == 5 {
+                stuff += 1;
+                last = Some(!b);
+                run = 1;
+            }
+        }
+        stuff
+    }
+
+    #[test]
+    fn packed_fields_table_crc_and_stuff_count_agree_with_the_bit_serial_definitions() {
+        let mut rng = random_words(7);
+        for case in 0..2000 {
+            let mut bits = Bits::new();
+            let mut reference = Vec::new();
+            // Fields of random widths, some long runs (all-zero / all-one words) among them.
+            while reference.len() < 560 {
+                let r = rng.next().unwrap();
+                let n = (r % 64 + 1) as u32;
+                let v = match case % 3 {
+                    0 => rng.next().unwrap(),
+                    1 => 0,
+                    _ => rng.next().unwrap() | rng.next().unwrap(),
+                };
+                if reference.len() + n as usize > 600 {
+                    break;
+                }
+                bits.push_bits(v, n);
+                for i in (0..n).rev() {
+                    reference.push((v >> i) & 1 == 1);
+                }
+            }
+            assert_eq!(bits.len(), reference.len());
+            for (i, &b) in reference.iter().enumerate() {
+                assert_eq!(bits.get(i), b, "case {case} bit {i}");
+            }
+            assert_eq!(crc15(&bits), serial_crc15(&reference), "case {case}");
+            assert_eq!(
+                count_stuff_bits(&bits),
+                serial_stuff(&reference),
+                "case {case}"
+            );
+        }
     }
 
     #[test]

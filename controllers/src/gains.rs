@@ -517,9 +517,45 @@ impl Gains {
         })
     }
 
+    /// Reads one top-level gain by name (the names [`Gains::set`] accepts).
+    pub fn get(&self, name: &str) -> Result<f64, GainsError> {
+        let algo = self.algorithm();
+        let value = match self {
+            Self::Pid(p) => match name {
+                "kp" => Some(p.kp),
+                "ki" => Some(p.ki),
+                "kd" => Some(p.kd),
+                _ => None,
+            },
+            Self::Smbc(p) | Self::NndoSmbc(NndoSmbcParams { smbc: p, .. }) => match name {
+                "c" => Some(p.c),
+                "h" => Some(p.h),
+                "eta" => Some(p.eta),
+                "k1" => Some(p.k1),
+                "k2" => Some(p.k2),
+                _ => None,
+            },
+        };
+        value.ok_or_else(|| GainsError::Field {
+            source_name: String::new(),
+            field: name.to_owned(),
+            reason: format!(
+                "not a gain of `{algo}` (valid: {})",
+                algo.required_gains().join(", ")
+            ),
+        })
+    }
+
     /// Sets one top-level gain by name (what a tuner varies, e.g. `k1`); the result is
-    /// validated.
+    /// validated, and on an error the gains are left unchanged.
     pub fn set(&mut self, name: &str, value: f64) -> Result<(), GainsError> {
+        let mut next = self.clone();
+        next.set_unchecked_then_validate(name, value)?;
+        *self = next;
+        Ok(())
+    }
+
+    fn set_unchecked_then_validate(&mut self, name: &str, value: f64) -> Result<(), GainsError> {
         let unknown = |a: Algorithm| GainsError::Field {
             source_name: String::new(),
             field: name.to_owned(),

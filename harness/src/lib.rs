@@ -5,23 +5,38 @@
 //! * [`scenario`] — TOML scenario files: plant, bus, controller, references,
 //!   disturbances, pass criteria; checked before anything runs, errors with
 //!   file:line:field.
-//! * [`runner`] — the lockstep loop: hosts the virtual bus, publishes the plant's frames
-//!   each tick, waits for the controller's command, steps the plant; watchdog and safe
-//!   state.
+//! * [`runner`] — the tick loop over any bench_can bus (a hosted virtual bus or a
+//!   SocketCAN interface), in lockstep or real time: publishes the plant's frames each
+//!   tick, waits for the controller's command, steps the plant; watchdog, safe state,
+//!   E-stop.
+//! * [`realtime`] — real-time mode: absolute-deadline pacing, `SCHED_FIFO`, CPU pinning,
+//!   locked memory, per-tick timing.
 //! * [`supervise`] — the controller process: its own process group, output to files,
 //!   always stopped and reaped.
 //! * [`record`] — the candump log of every frame and `signals.csv`.
 //! * [`metrics`] — the paper's tracking metrics, step metrics, latency percentiles.
-//! * [`report`] — the verdict, `report.json`, `junit.xml`, the terminal summary.
+//! * [`plot`] — SVG line, scatter and histogram charts (no system fonts needed).
+//! * [`identify`] — excite a plant open loop, fit the paper's G1 and G2, compare.
+//! * [`report`] — the verdict, `report.json`, `junit.xml`, `report.md`, the terminal summary.
+//! * [`tune`] — the paper's PSO over a controller's gains, one lockstep run per particle.
+//! * [`paper`] — the paper's comparison (PID, PSO-SMBC, PSO-NNDO-SMBC) on its four cases.
+//! * [`campaign`] — many runs of a scenario (fault matrices, sweeps, Monte Carlo) in
+//!   parallel or sharded, with merged results.
 //!
 //! Data flows one way per tick (`ARCHITECTURE.md`): scenario → reference + disturbance →
 //! plant → sensor frames → bus → controller → bus → command → plant; the recorders and
 //! metrics listen and never steer.
 #![warn(missing_docs)]
 
+pub mod campaign;
+pub mod identify;
 pub mod metrics;
+pub mod paper;
+pub mod plot;
+pub mod realtime;
 pub mod record;
 pub mod report;
 pub mod runner;
 pub mod scenario;
 pub mod supervise;
+pub mod tune;

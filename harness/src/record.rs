@@ -6,6 +6,19 @@
 //! bus in both directions, in wire order, with the bus's (virtual) timestamps — it is
 //! the same file bit for bit when a lockstep run is repeated with the same seed, which
 //! is what the reproducibility test compares.
+//!
+//! # Formatting off the critical path
+//!
+//! In lockstep the tick's critical path is: plant frames out, controller answers, the
+//! runner decodes the answer, records, steps the plant, sends the next tick. Formatting
+//! text (a candump line, a `signals.csv` row of a dozen shortest-round-trip floats) in
+//! the middle of that path costs microseconds per tick for nothing: the runner idles
+//! anyway while the controller computes. So the recorder *puts off* the work that comes
+//! at the end of a tick — the controller's frames and the tick's signals row — and does
+//! it at the next of its own frames (the echo of the next tick's `Sync`, which it logs
+//! right after handing the frames to the controller), at [`Recorder::flush`], or when
+//! dropped. The files' bytes and order are exactly what immediate writing gives; only
+//! the moment the text is made moves, bounded to a tick (or [`MAX_DEFERRED_FRAMES`]).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -47,7 +60,14 @@ pub struct CylinderRow {
     pub command: f64,
     /// Load disturbance, N.
     pub disturbance: f64,
+    /// Valve spool position, normalised: spool travel over its full stroke, -1 ..= 1,
+    /// + opens P->A (the plant's `<cyl>.spool_position`; 0 when the plant has none).
+    pub spool: f64,
 }
+
+/// Most received frames put off before they are written anyway (a controller that
+/// floods the bus must not grow memory).
+pub const MAX_DEFERRED_FRAMES: usize = 64;
 
 /// The run's recorders.
 pub struct Recorder {
@@ -55,6 +75,14 @@ pub struct Recorder {
     interface: String,
     csv: BufWriter<File>,
     csv_path: PathBuf,
+    /// One row of `signals.csv`, reused: a row per tick must not allocate.
+    row: String,
+    /// Frames from others, in order, not yet written (see the module docs).
+    deferred_frames: Vec<Received>,
+    /// The signals row not yet written: time, safe state, and the cylinders' values
+    /// in [`CYLINDER_COLUMNS`] order (reused).
+    deferred_row: Option<(f64, bool)>,
+    deferred_values: Vec<f64>,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -67,6 +95,12 @@ impl std::fmt::Debug for Recorder {
 pub const LOG_FILE: &str = "bus.log";
 /// The signals file's name.
 pub const SIGNALS_FILE: &str = "signals.csv";
+
+/// The columns of `signals.csv` per cylinder, in order, each prefixed `<cyl>_`
+/// (docs/scenario.md). New columns go at the end of the group.
+pub const CYLINDER_COLUMNS: [&str; 9] = [
+    "ref_m", "pos_m", "vel_m_s", "p_cap_pa", "p_rod_pa", "cmd_v", "error_mm", "load_n", "spool",
+];
 
 impl Recorder {
     /// Creates `bus.log` and `signals.csv` (header for `cylinders`) in `dir`; frames are
@@ -87,43 +121,63 @@ impl Recorder {
             interface: interface.to_string(),
             csv: BufWriter::new(file),
             csv_path,
+            row: String::with_capacity(256),
+            deferred_frames: Vec::with_capacity(MAX_DEFERRED_FRAMES),
+            deferred_row: None,
+            deferred_values: Vec::with_capacity(CYLINDER_COLUMNS.len() * cylinders.len()),
         };
-        let mut header = String::from("t_s,safe_state");
+        r.row.push_str("t_s,safe_state");
         for c in cylinders {
-            for col in [
-                "ref_m", "pos_m", "vel_m_s", "p_cap_pa", "p_rod_pa", "cmd_v", "error_mm", "load_n",
-            ] {
-                header.push_str(&format!(",{c}_{col}"));
+            for col in CYLINDER_COLUMNS {
+                r.row.push(',');
+                r.row.push_str(c);
+                r.row.push('_');
+                r.row.push_str(col);
             }
         }
-        r.line(&header)?;
+        r.write_row()?;
         Ok(r)
     }
 
-    fn line(&mut self, s: &str) -> Result<(), RecordError> {
-        writeln!(self.csv, "{s}").map_err(|source| RecordError::Io {
+    /// Writes `self.row` as one line and clears it.
+    fn write_row(&mut self) -> Result<(), RecordError> {
+        self.row.push('\n');
+        let result = self.csv.write_all(self.row.as_bytes());
+        self.row.clear();
+        result.map_err(|source| RecordError::Io {
             path: self.csv_path.clone(),
             source,
         })
     }
 
-    /// Logs one frame as the bus carried it.
+    /// Logs one frame as the bus carried it. The recorder's own frames (echoes) are
+    /// written at once, after whatever was put off; others' frames are put off until
+    /// then (see the module docs).
     pub fn frame(&mut self, rx: &Received) -> Result<(), RecordError> {
-        Ok(self.log.write_received(&self.interface, rx)?)
+        if rx.own {
+            self.catch_up()?;
+            Ok(self.log.write_received(&self.interface, rx)?)
+        } else {
+            if self.deferred_frames.len() >= MAX_DEFERRED_FRAMES {
+                self.write_deferred_frames()?;
+            }
+            self.deferred_frames.push(*rx);
+            Ok(())
+        }
     }
 
-    /// Appends one row of signals.
+    /// Appends one row of signals (written with the recorder's next own frame, see the
+    /// module docs).
     pub fn signals(
         &mut self,
         t: f64,
         safe_state: bool,
         rows: &[CylinderRow],
     ) -> Result<(), RecordError> {
-        // `{}` of an f64 is the shortest text that reads back to the same bits.
-        let mut s = format!("{t},{}", u8::from(safe_state));
+        self.write_deferred_row()?;
+        self.deferred_values.clear();
         for r in rows {
-            s.push_str(&format!(
-                ",{},{},{},{},{},{},{},{}",
+            self.deferred_values.extend_from_slice(&[
                 r.reference,
                 r.position,
                 r.velocity,
@@ -131,23 +185,155 @@ impl Recorder {
                 r.pressure_rod,
                 r.command,
                 (r.reference - r.position) * 1e3,
-                r.disturbance
-            ));
+                r.disturbance,
+                r.spool,
+            ]);
         }
-        self.line(&s)
+        self.deferred_row = Some((t, safe_state));
+        Ok(())
     }
 
-    /// Frames logged so far.
+    /// Writes everything put off, in order.
+    fn catch_up(&mut self) -> Result<(), RecordError> {
+        self.write_deferred_frames()?;
+        self.write_deferred_row()
+    }
+
+    fn write_deferred_frames(&mut self) -> Result<(), RecordError> {
+        // Taken out first: after a write error the rest is dropped, never written twice.
+        let mut frames = std::mem::take(&mut self.deferred_frames);
+        let result = frames
+            .iter()
+            .try_for_each(|rx| self.log.write_received(&self.interface, rx));
+        frames.clear();
+        self.deferred_frames = frames;
+        Ok(result?)
+    }
+
+    fn write_deferred_row(&mut self) -> Result<(), RecordError> {
+        use std::fmt::Write as _;
+        let Some((t, safe_state)) = self.deferred_row.take() else {
+            return Ok(());
+        };
+        // `{}` of an f64 is the shortest text that reads back to the same bits. Written
+        // into the reused row buffer (writing to a String cannot fail): no allocation.
+        let s = &mut self.row;
+        let _ = write!(s, "{t},{}", u8::from(safe_state));
+        for v in &self.deferred_values {
+            let _ = write!(s, ",{v}");
+        }
+        self.write_row()
+    }
+
+    /// Frames logged so far (including those put off).
     pub fn frames(&self) -> u64 {
-        self.log.frames_written()
+        self.log.frames_written() + self.deferred_frames.len() as u64
     }
 
-    /// Pushes everything to the files.
+    /// Writes what was put off and pushes everything to the files.
     pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.catch_up()?;
         self.log.flush()?;
         self.csv.flush().map_err(|source| RecordError::Io {
             path: self.csv_path.clone(),
             source,
         })
+    }
+}
+
+impl Drop for Recorder {
+    /// Writes what was put off (the writers flush themselves when dropped after this);
+    /// errors cannot be reported here: call [`Recorder::flush`] where they matter.
+    fn drop(&mut self) {
+        let _ = self.catch_up();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bench_can::Timestamp;
+    use bench_can::frame;
+
+    fn rx(id: u32, t_us: u64, own: bool) -> Received {
+        Received {
+            frame: frame::build(id, &[id as u8], false, 0).unwrap(),
+            timestamp: Timestamp(t_us * 1000),
+            own,
+        }
+    }
+
+    fn row(x: f64) -> CylinderRow {
+        CylinderRow {
+            reference: x,
+            position: x / 2.0,
+            spool: -0.25,
+            ..CylinderRow::default()
+        }
+    }
+
+    fn read(dir: &Path) -> (String, String) {
+        (
+            std::fs::read_to_string(dir.join(LOG_FILE)).unwrap(),
+            std::fs::read_to_string(dir.join(SIGNALS_FILE)).unwrap(),
+        )
+    }
+
+    #[test]
+    fn put_off_work_is_written_in_order_at_the_next_own_frame_and_at_flush() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = Recorder::create(dir.path(), "vbus", &["bucket".to_string()]).unwrap();
+        // Tick 0: our frame, the controller's answer, the row.
+        r.frame(&rx(0x010, 1, true)).unwrap();
+        r.frame(&rx(0x020, 2, false)).unwrap();
+        r.signals(0.0, false, &[row(0.1)]).unwrap();
+        assert_eq!(r.frames(), 2, "the put-off frame counts");
+        r.log.flush().unwrap();
+        r.csv.flush().unwrap();
+        let (log, csv) = read(dir.path());
+        assert_eq!(log.lines().count(), 1, "the answer waits: {log}");
+        assert_eq!(csv.lines().count(), 1, "only the header: {csv}");
+        // Tick 1's first own frame writes tick 0's answer and row first.
+        r.frame(&rx(0x010, 3, true)).unwrap();
+        r.frame(&rx(0x020, 4, false)).unwrap();
+        r.signals(0.002, true, &[row(0.2)]).unwrap();
+        r.flush().unwrap();
+        let (log, csv) = read(dir.path());
+        let ts: Vec<&str> = log.lines().filter_map(|l| l.split(' ').next()).collect();
+        assert_eq!(ts, ["(0.000001)", "(0.000002)", "(0.000003)", "(0.000004)"]);
+        assert_eq!(
+            csv.lines().collect::<Vec<_>>(),
+            [
+                "t_s,safe_state,bucket_ref_m,bucket_pos_m,bucket_vel_m_s,bucket_p_cap_pa,\
+                 bucket_p_rod_pa,bucket_cmd_v,bucket_error_mm,bucket_load_n,bucket_spool",
+                "0,0,0.1,0.05,0,0,0,0,50,0,-0.25",
+                "0.002,1,0.2,0.1,0,0,0,0,100,0,-0.25",
+            ]
+        );
+        assert_eq!(r.frames(), 4);
+    }
+
+    #[test]
+    fn put_off_work_is_written_when_dropped() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let mut r = Recorder::create(dir.path(), "vbus", &["arm".to_string()]).unwrap();
+            r.frame(&rx(0x020, 2, false)).unwrap();
+            r.signals(0.0, false, &[row(0.3)]).unwrap();
+        }
+        let (log, csv) = read(dir.path());
+        assert_eq!(log, "(0.000002) vbus 020#20\n");
+        assert_eq!(csv.lines().count(), 2);
+    }
+
+    #[test]
+    fn a_flooding_sender_does_not_grow_the_put_off_frames() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = Recorder::create(dir.path(), "vbus", &[]).unwrap();
+        for i in 0..(3 * MAX_DEFERRED_FRAMES as u64) {
+            r.frame(&rx(0x7FF, i, false)).unwrap();
+            assert!(r.deferred_frames.len() <= MAX_DEFERRED_FRAMES);
+        }
+        assert_eq!(r.frames(), 3 * MAX_DEFERRED_FRAMES as u64);
     }
 }

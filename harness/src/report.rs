@@ -1,4 +1,5 @@
-//! The verdict and its evidence: `report.json`, `junit.xml`, the terminal summary.
+//! The verdict and its evidence: `report.json`, `junit.xml`, `report.md` with its SVG
+//! charts ([`markdown()`]), the terminal summary.
 //!
 //! `report.json` is an interface (CI scripts, dashboards and campaign merges read it),
 //! so it is versioned ([`SCHEMA_VERSION`]) and documented field by field in
@@ -14,12 +15,42 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::metrics::{Latency, TrackingMetrics};
+use crate::metrics::{Latency, PeriodStats, TrackingMetrics, TrackingRecorder};
+use crate::plot::PlotError;
 use crate::record::RecordError;
 use crate::scenario::Scenario;
 
-/// Version of the `report.json` schema.
-pub const SCHEMA_VERSION: &str = "1.0";
+mod markdown;
+
+pub use markdown::{PLOTS_DIR, REPORT_MD_FILE, chart_files, markdown};
+
+/// Version of the `report.json` schema. 1.1 added (additively) per-step metrics
+/// (`steps[]`, `rise_time_s`, `overshoot_mm`), `command_total_variation_v_per_s`,
+/// `can.periods[]`, `can.periods_untracked_frames`, `can.safe_state_trips` and the
+/// criteria on them.
+pub const SCHEMA_VERSION: &str = "1.1";
+
+/// The reports of a run could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// A file of the run directory (`report.json`, `junit.xml`, `report.md`).
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    /// A chart of `report.md` (the error names the file).
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+}
+
+/// What the run recorded beyond its figures: the time series the human report's charts
+/// are drawn from. Kept in memory by the runner (not read back from `signals.csv`);
+/// not part of `report.json`.
+#[derive(Debug, Clone, Default)]
+pub struct Evidence {
+    /// Per cylinder, in bus order: its name and samples.
+    pub cylinders: Vec<(String, TrackingRecorder)>,
+    /// Controller latency samples, µs, one per answered tick.
+    pub latency_us: Vec<f64>,
+}
 
 /// The outcome of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -106,6 +137,12 @@ pub struct CanReport {
     /// Sensor frames the harness did not send because a reading was invalid (NaN: a
     /// plant `dropout` fault in mode `nan`).
     pub sensor_frames_withheld: u64,
+    /// Times the plant entered its safe state (watchdog trip or E-stop).
+    pub safe_state_trips: u64,
+    /// Period and jitter per CAN id, for the plant's and the controller's frames.
+    pub periods: Vec<PeriodStats>,
+    /// Frames of ids beyond the tracked 64 per sender (not in `periods`).
+    pub periods_untracked_frames: u64,
 }
 
 /// One cylinder's results.
@@ -158,6 +195,9 @@ pub struct FaultEvent {
     /// Plant fault: `on` or `off`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub state: Option<&'static str>,
+    /// E-stop (kind `estop`): the request's decoded `source` and `reason`.
+    #[serde(flatten)]
+    pub estop: Option<crate::runner::EStopInfo>,
 }
 
 /// `report.json`.
@@ -203,9 +243,16 @@ pub struct Report {
     pub faults: Vec<FaultEvent>,
     /// Every event kind of `faults` and how many times it happened (uncapped).
     pub fault_counts: BTreeMap<String, u64>,
+    /// Real-time runs only: pacing, scheduling granted, cycle lateness, plant step times
+    /// (`docs/realtime.md`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<crate::realtime::RealtimeReport>,
     /// The run directory.
     #[serde(skip)]
     pub out_dir: PathBuf,
+    /// The recorded time series, for `report.md` (not serialised).
+    #[serde(skip)]
+    pub evidence: Evidence,
 }
 
 impl Report {
@@ -260,7 +307,9 @@ impl Report {
             criteria,
             faults,
             fault_counts,
+            realtime: None,
             out_dir: PathBuf::new(),
+            evidence: Evidence::default(),
         }
     }
 
@@ -286,6 +335,27 @@ impl Report {
     }
 }
 
+/// The measured value of a cylinder criterion (see [`CylinderCriteria::limits`]); step
+/// criteria take the worst step (`None`: no step, or a step without the value).
+///
+/// [`CylinderCriteria::limits`]: crate::scenario::CylinderCriteria::limits
+fn cylinder_value(m: &TrackingMetrics, field: &str) -> Option<f64> {
+    match field {
+        "max_abs_error_mm" => Some(m.max_abs_error_mm),
+        "mean_abs_error_mm" => Some(m.mean_abs_error_mm),
+        "std_error_mm" => Some(m.std_error_mm),
+        "rmse_mm" => Some(m.rmse_mm),
+        "overshoot_percent" => m.worst_step(|s| Some(s.overshoot_percent)),
+        "overshoot_mm" => m.worst_step(|s| Some(s.overshoot_mm)),
+        "rise_time_s" => m.worst_step(|s| s.rise_time_s),
+        "settling_time_s" => m.worst_step(|s| s.settling_time_s),
+        "steady_state_error_mm" => m.worst_step(|s| Some(s.steady_state_error_mm)),
+        "command_total_variation_v" => Some(m.command_total_variation_v),
+        "command_total_variation_v_per_s" => Some(m.command_total_variation_v_per_s),
+        _ => None,
+    }
+}
+
 fn evaluate(
     scenario: &Scenario,
     cylinders: &BTreeMap<String, CylinderReport>,
@@ -306,50 +376,38 @@ fn evaluate(
         let Some(m) = cylinders.get(cyl).map(|r| &r.metrics) else {
             continue;
         };
-        let step = m.step.as_ref();
-        for (field, limit, value) in [
-            (
-                "max_abs_error_mm",
-                c.max_abs_error_mm,
-                Some(m.max_abs_error_mm),
-            ),
-            (
-                "mean_abs_error_mm",
-                c.mean_abs_error_mm,
-                Some(m.mean_abs_error_mm),
-            ),
-            ("std_error_mm", c.std_error_mm, Some(m.std_error_mm)),
-            ("rmse_mm", c.rmse_mm, Some(m.rmse_mm)),
-            (
-                "overshoot_percent",
-                c.overshoot_percent,
-                step.map(|s| s.overshoot_percent),
-            ),
-            (
-                "settling_time_s",
-                c.settling_time_s,
-                step.and_then(|s| s.settling_time_s),
-            ),
-        ] {
-            check(format!("{cyl}.{field}"), limit, value);
+        for (field, limit) in c.limits() {
+            check(format!("{cyl}.{field}"), limit, cylinder_value(m, field));
         }
     }
     let cc = &scenario.can_criteria;
-    let as_f = |x: Option<u64>| x.map(|v| v as f64);
+    let counts: [(&str, Option<u64>, u64); 6] = [
+        ("deadline_misses", cc.deadline_misses, can.deadline_misses),
+        ("bad_frames", cc.bad_frames, can.bad_frames.total()),
+        ("alive_gaps", cc.alive_gaps, can.alive_gaps),
+        ("frames_lost", cc.frames_lost, can.frames_lost),
+        ("crc_errors", cc.crc_errors, can.crc_errors),
+        // `no_safe_state_trip = true`: at most 0 trips.
+        (
+            "no_safe_state_trip",
+            cc.no_safe_state_trip.filter(|on| *on).map(|_| 0),
+            can.safe_state_trips,
+        ),
+    ];
+    for (field, limit, value) in counts {
+        check(
+            format!("can.{field}"),
+            limit.map(|l| l as f64),
+            Some(value as f64),
+        );
+    }
+    // No latency sample (no answered tick): not measurable, the limit fails.
+    let p99 = (can.latency_us.samples > 0).then_some(can.latency_us.p99);
+    check("can.latency_p99_us".into(), cc.latency_p99_us, p99);
     check(
-        "can.deadline_misses".into(),
-        as_f(cc.deadline_misses),
-        Some(can.deadline_misses as f64),
-    );
-    check(
-        "can.bad_frames".into(),
-        as_f(cc.bad_frames),
-        Some(can.bad_frames.total() as f64),
-    );
-    check(
-        "can.alive_gaps".into(),
-        as_f(cc.alive_gaps),
-        Some(can.alive_gaps as f64),
+        "can.bus_load_percent".into(),
+        cc.bus_load_percent,
+        Some(can.bus_load_percent),
     );
     out
 }
@@ -359,16 +417,22 @@ pub const REPORT_FILE: &str = "report.json";
 /// The JUnit file's name.
 pub const JUNIT_FILE: &str = "junit.xml";
 
-/// Writes `report.json` and `junit.xml` into `dir`.
-pub fn write(report: &Report, dir: &Path) -> Result<(), RecordError> {
-    let io = |path: PathBuf| move |source| RecordError::Io { path, source };
-    let path = dir.join(REPORT_FILE);
+/// Writes `report.json`, `junit.xml` and the human report (`report.md` and its charts
+/// in `plots/`, see [`markdown()`]) into `dir`.
+pub fn write(report: &Report, dir: &Path) -> Result<(), ReportError> {
     let mut json = serde_json::to_string_pretty(report).unwrap_or_default();
     json.push('\n');
-    std::fs::write(&path, json).map_err(io(path.clone()))?;
-    let path = dir.join(JUNIT_FILE);
-    std::fs::write(&path, junit(report)).map_err(io(path.clone()))?;
-    Ok(())
+    write_file(&dir.join(REPORT_FILE), &json)?;
+    write_file(&dir.join(JUNIT_FILE), &junit(report))?;
+    markdown::write(report, dir)
+}
+
+/// Writes one file of the run directory.
+fn write_file(path: &Path, text: &str) -> Result<(), RecordError> {
+    std::fs::write(path, text).map_err(|source| RecordError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 fn xml_escape(s: &str) -> String {
@@ -446,6 +510,20 @@ pub fn summary(report: &Report) -> String {
         c.latency_us.p99,
         c.latency_us.max
     ));
+    if !c.periods.is_empty() {
+        use crate::metrics::FrameSource;
+        let worst = |source: FrameSource| {
+            c.periods
+                .iter()
+                .filter(|p| p.source == source && p.frames > 1)
+                .fold(0.0f64, |m, p| m.max(p.jitter_us))
+        };
+        s.push_str(&format!(
+            "  period jitter (worst id): plant {:.0} us, controller {:.0} us\n",
+            worst(FrameSource::Plant),
+            worst(FrameSource::Controller)
+        ));
+    }
     let injected: Vec<String> = report
         .fault_counts
         .iter()
@@ -474,5 +552,9 @@ pub fn summary(report: &Report) -> String {
         }
     }
     s.push_str(&format!("  run directory: {}\n", report.out_dir.display()));
+    s.push_str(&format!(
+        "  human report: {}\n",
+        report.out_dir.join(REPORT_MD_FILE).display()
+    ));
     s
 }

@@ -1,4 +1,26 @@
-//! The lockstep runner: one loop, virtual time, the controller in another process.
+//! The runner: one tick loop, the controller in another process, over any bench_can bus,
+//! in lockstep (virtual time) or in real time.
+//!
+//! # Buses and modes
+//!
+//! The loop is generic over [`RunBus`] (a [`CanBus`] with a clock to set and wire
+//! figures), chosen by the scenario's `bus`:
+//!
+//! * `virtual:` / `virtual:NAME` — the runner hosts the virtual bus ([`Host`]). In
+//!   lockstep it runs on virtual time: runs are reproducible bit for bit. In real time
+//!   the `Host` runs on the wall clock.
+//! * `socketcan:IFACE` — the runner joins a kernel interface (`vcan0`, `can0`) opened
+//!   with [`bench_can::open`] ([`Joined`]), and so does the controller. Frames carry the
+//!   kernel's timestamps; a lockstep run over SocketCAN is paced by the controller's
+//!   answers like any lockstep run but is **not** reproducible bit for bit (timestamps,
+//!   and whatever else is on the interface). Fault windows still count ticks: the bus
+//!   clock the faults see is tick 0's wall time plus `k * period`.
+//!
+//! In lockstep, a tick starts as soon as the last one is done. In real time
+//! ([`crate::realtime`]) tick `k` starts at its absolute deadline `t0 + k * period`, the
+//! controller has until the next tick's deadline to answer, and the tick's timing is
+//! recorded (report `realtime`). Everything else below is the same in both.
+//!
 //!
 //! # The tick protocol
 //!
@@ -51,6 +73,20 @@
 //! waiting for the controller) so the log shows it, and ends as `controller_fault`.
 //! SIGINT/SIGTERM end the run as `aborted`. In every case the controller's process
 //! group is stopped and reaped, and the recorders are flushed.
+//!
+//! # E-stop
+//!
+//! An `EStop_Req` frame from anyone on the bus (the controller, an operator's
+//! `cansend`, `hil bus send` from a third process) latches the plant's E-stop at once:
+//! the valves are centred from the step of the tick it arrived in, and from the next
+//! tick's `Plant_Status` the mode is `EStop` with `Plant_EStop = 1` (and
+//! `Plant_SafeState = 1`: valves centred, commands ignored). The report gets an event of
+//! kind `estop` with the request's `source` and `reason` decoded; the run holds the
+//! E-stop for 0.1 s of run time (no longer waiting for the controller) so that the log
+//! shows it, then ends as `controller_fault` (exit 3): a safety function ended the run
+//! before its end, so its criteria cannot be judged — the same verdict as the
+//! watchdog's safe state, the event saying who pressed the button and why. Further
+//! requests while latched change nothing; the latch lasts until the run ends.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;
@@ -60,27 +96,33 @@ use std::time::{Duration, Instant};
 use bench_can::faults::FaultyBus;
 use bench_can::frame::CanAnyFrame;
 use bench_can::protocol::{
-    AliveMonitor, BenchMessage, BusProfile, Cylinder, DecodedFrame, Encoder, HeartbeatMsg,
-    MotionMsg, PlantFaults, PlantMode, PlantStatusMsg, PressureMsg, Protocol, ProtocolError,
-    ReferenceMsg, SyncMsg, ValveCmdMsg,
+    AliveMonitor, BenchMessage, BusProfile, Cylinder, DecodedFrame, EStopMsg, Encoder,
+    HeartbeatMsg, MotionMsg, PlantFaults, PlantMode, PlantStatusMsg, PressureMsg, Protocol,
+    ProtocolError, ReferenceMsg, SyncMsg, ValveCmdMsg,
 };
 use bench_can::virtual_bus::{Host, HostConfig, fresh_name};
 use bench_can::wire_model::WireConfig;
-use bench_can::{BusError, CanBus, OpenError, Received};
+use bench_can::{BusError, BusSpec, CanBus, OpenError, Received};
 use plant_models::{FaultClass, FaultError, StepError};
 
-use crate::metrics::{Latency, TrackingRecorder};
+use crate::metrics::{Latency, PeriodRecorder, TrackingRecorder};
+use crate::realtime::{self, RealtimeOptions, Refusal};
 use crate::record::{CylinderRow, RecordError, Recorder};
-use crate::report::{BadFrames, CanReport, CylinderReport, FaultEvent, Report, Verdict};
-use crate::scenario::{PlantFault, Prepared};
+use crate::report::{BadFrames, CanReport, CylinderReport, Evidence, FaultEvent, Report, Verdict};
+use crate::scenario::{Mode, PlantFault, Prepared};
 use crate::supervise::{ControllerSpec, Ended, SuperviseError, Supervised};
+
+mod bus;
+
+pub use bus::{Joined, RunBus};
 
 /// Why a run could not be carried out at all (as opposed to a run that ended badly,
 /// which is a [`Report`] with its verdict).
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    /// The virtual bus could not be hosted.
-    #[error("cannot host the bus: {0}")]
+    /// The bus could not be hosted (virtual) or opened (SocketCAN): invalid input, the
+    /// message says what to do (`hil run` exits 2).
+    #[error("cannot open the bus: {0}")]
     Bus(#[from] OpenError),
     /// The bus failed during the run.
     #[error("bus failure: {0}")]
@@ -166,7 +208,7 @@ impl Counters {
 
     /// Moves the bus faults' events into the report's; `index` maps plan order to
     /// `[[faults]]` order.
-    fn take_bus_events(&mut self, bus: &mut FaultyBus<Host>, index: &[usize]) {
+    fn take_bus_events<B: CanBus>(&mut self, bus: &mut FaultyBus<B>, index: &[usize]) {
         for e in bus.take_events() {
             self.push(FaultEvent {
                 t_s: e.at.as_secs_f64(),
@@ -242,43 +284,189 @@ enum End {
 /// Runs a prepared scenario in lockstep; writes the logs into `prepared.out_dir` and
 /// returns the report (also for runs that ended badly). The report is not written here
 /// (see [`crate::report::write`]).
-pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunError> {
+pub fn run(prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunError> {
+    run_with(prepared, opts, &RealtimeOptions::default())
+}
+
+/// [`run`] with the pacing and scheduling of a real-time run (ignored in lockstep).
+pub fn run_with(
+    prepared: Prepared,
+    opts: &RunOptions<'_>,
+    rt: &RealtimeOptions,
+) -> Result<Report, RunError> {
+    let sc = &prepared.scenario.file;
+    let (bitrate, data_bitrate) = Protocol::bench().bitrates();
+    let wire = WireConfig {
+        bitrate,
+        data_bitrate,
+    };
+    // `virtual:` alone is a fresh private bus (the parser wants a name).
+    let spec = match sc.bus.as_str() {
+        "virtual:" => None,
+        bus => Some(BusSpec::parse(bus)?),
+    };
+    match spec {
+        Some(BusSpec::SocketCan { iface }) => {
+            let bus = sc.bus.clone();
+            let joined = Joined::new(bench_can::open(&bus)?, wire);
+            run_on(joined, bus, iface, prepared, opts, rt)
+        }
+        // Hosted here: `virtual:NAME`, or `virtual:` under a fresh name.
+        virtual_bus => {
+            let (name, interface) = match virtual_bus {
+                Some(BusSpec::Virtual { name }) => (name.clone(), name),
+                _ => (fresh_name("hil-run"), "vbus".to_string()),
+            };
+            let host = Host::bind(
+                &name,
+                HostConfig {
+                    // Virtual time in lockstep (reproducible); the wall clock in real time.
+                    virtual_time: sc.mode == Mode::Lockstep,
+                    // Lockstep sends a tick's frames, then waits for the answer: one
+                    // socket record per tick to the controller (HostConfig::batch_sends).
+                    batch_sends: sc.mode == Mode::Lockstep,
+                    wire,
+                    ..HostConfig::default()
+                },
+            )?;
+            run_on(
+                host,
+                format!("virtual:{name}"),
+                interface,
+                prepared,
+                opts,
+                rt,
+            )
+        }
+    }
+}
+
+/// An E-stop as latched: when, and what the request said.
+struct EStopLatch {
+    tick: u64,
+    t_s: f64,
+    msg: EStopMsg,
+}
+
+/// An `EStop_Req`'s decoded source and reason, in the report's `faults[]` event (kind
+/// `estop`): `source` `controller`, `operator`, `harness` or `unknown`; `reason`
+/// `button`, `controller_fault`, `tracking_error`, `comm_loss`, `watchdog` or
+/// `unspecified` (the DBC's value tables, in snake case).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct EStopInfo {
+    /// Who asked.
+    pub source: String,
+    /// Why.
+    pub reason: String,
+}
+
+impl EStopInfo {
+    fn of(m: &EStopMsg) -> EStopInfo {
+        EStopInfo {
+            source: snake(m.source.name()),
+            reason: snake(m.reason.name()),
+        }
+    }
+}
+
+/// `ControllerFault` -> `controller_fault`.
+fn snake(name: &str) -> String {
+    let mut out = String::with_capacity(name.len() + 4);
+    for (i, c) in name.chars().enumerate() {
+        if c.is_ascii_uppercase() {
+            if i > 0 {
+                out.push('_');
+            }
+            out.push(c.to_ascii_lowercase());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// Handles one frame from someone else on the bus (already logged): checks it, feeds
+/// the watchdog, latches an E-stop. Returns the command if it is a `Valve_Cmd`.
+fn inbound(
+    counters: &mut Counters,
+    protocol: &Protocol,
+    rx: &Received,
+    t: f64,
+    k: u64,
+    last_heartbeat_tick: &mut u64,
+    estop: &mut Option<EStopLatch>,
+) -> Option<ValveCmdMsg> {
+    match counters.check(protocol, rx, t).map(|d| d.message) {
+        Some(BenchMessage::ValveCmd(cmd)) => Some(cmd),
+        Some(BenchMessage::Heartbeat(_)) => {
+            *last_heartbeat_tick = k;
+            None
+        }
+        Some(BenchMessage::EStop(msg)) => {
+            if estop.is_none() {
+                let info = EStopInfo::of(&msg);
+                counters.push(FaultEvent {
+                    t_s: t,
+                    kind: "estop".to_string(),
+                    detail: format!(
+                        "EStop_Req from {} ({}): E-stop latched, valves centred",
+                        info.source, info.reason
+                    ),
+                    id: Some(format!("0x{:03X}", rx.id())),
+                    estop: Some(info),
+                    ..FaultEvent::default()
+                });
+                *estop = Some(EStopLatch {
+                    tick: k,
+                    t_s: t,
+                    msg,
+                });
+            }
+            None
+        }
+        _ => None,
+    }
+}
+
+/// The loop over a bus `bus`, named `bus_name` (what `{bus}` becomes in the controller's
+/// command line), logged as interface `interface`.
+fn run_on<B: RunBus>(
+    mut bus: B,
+    bus_name: String,
+    interface: String,
+    mut prepared: Prepared,
+    opts: &RunOptions<'_>,
+    rt_opts: &RealtimeOptions,
+) -> Result<Report, RunError> {
     let sc = &prepared.scenario.file;
     let protocol = Protocol::bench();
-    let (name, interface) = match sc.bus.strip_prefix("virtual:") {
-        Some("") | None => (fresh_name("hil-run"), "vbus".to_string()),
-        Some(n) => (n.to_string(), n.to_string()),
-    };
-    let bus = format!("virtual:{name}");
-    let (bitrate, data_bitrate) = protocol.bitrates();
-    let mut host = Host::bind(
-        &name,
-        HostConfig {
-            virtual_time: true,
-            wire: WireConfig {
-                bitrate,
-                data_bitrate,
-            },
-            ..HostConfig::default()
-        },
-    )?;
-    host.set_recv_own(true)?;
+    let realtime = sc.mode == Mode::Realtime;
+    bus.set_recv_own(true)?;
     // The harness's side of the bus goes through the scenario's bus faults (an empty
-    // plan passes every frame untouched); windows count from virtual time 0.
+    // plan passes every frame untouched); windows count from tick 0.
     let schedule = prepared.scenario.faults.clone();
-    let mut bus_faults = FaultyBus::new(host, schedule.bus_plan(sc.seed));
+    let mut bus_faults = FaultyBus::new(bus, schedule.bus_plan(sc.seed));
     let names: Vec<String> = prepared.cylinders.iter().map(|c| c.name.clone()).collect();
     let mut rec = Recorder::create(&prepared.out_dir, &interface, &names)?;
     let spec = ControllerSpec {
         argv: prepared
             .controller_argv
             .iter()
-            .map(|a| a.replace("{bus}", &bus))
+            .map(|a| a.replace("{bus}", &bus_name))
             .collect(),
         env: sc.controller.env.clone(),
         cwd: prepared.controller_cwd.clone(),
     };
     let mut ctrl = Supervised::spawn(&spec, &prepared.out_dir)?;
+    // In real time, the controller gets a CPU of its own (the harness takes another).
+    let mut rt_refused: Vec<Refusal> = Vec::new();
+    let mut controller_cpu = None;
+    if let Some(cpu) = rt_opts.request.controller_cpu.filter(|_| realtime) {
+        match ctrl.pin(cpu) {
+            Ok(()) => controller_cpu = Some(cpu),
+            Err(e) => rt_refused.push(Refusal::from_io("controller_cpu", e)),
+        }
+    }
     let stop = || opts.stop.is_some_and(|s| s.load(Ordering::Relaxed));
 
     let period = sc.period;
@@ -307,6 +495,8 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
         sensor_withheld: 0,
     };
     let mut plant_on = vec![false; schedule.plant.len()];
+    // Period and jitter per id of every frame logged in the tick loop.
+    let mut periods = PeriodRecorder::default();
     let mut trackers: Vec<TrackingRecorder> =
         vec![TrackingRecorder::default(); prepared.cylinders.len()];
     let wall_start = Instant::now();
@@ -333,6 +523,25 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
     let n_inputs = prepared.plant.ports().inputs().len();
     let mut inputs = vec![0.0; n_inputs];
     let mut rows = vec![CylinderRow::default(); prepared.cylinders.len()];
+    let mut estop: Option<EStopLatch> = None;
+    // Real time: scheduling applied, tick 0 one period from now.
+    let mut rt =
+        (realtime && end.is_none()).then(|| realtime::Clock::start(rt_opts, period_ns, ticks));
+    match &rt {
+        Some(clock) => bus_faults.set_origin(clock.origin()),
+        // Lockstep: the bus clock at tick 0 (0 on virtual time; tick 0's wall time on a
+        // bus with a clock of its own, see `Joined`).
+        None => {
+            bus_faults.inner_mut().set_tick_time(0);
+            let origin = bus_faults.inner().now();
+            bus_faults.set_origin(origin);
+        }
+    }
+    let miss_window = if realtime {
+        "by the next tick's deadline".to_string()
+    } else {
+        format!("within {response:?}")
+    };
     let tick_loop_start = Instant::now();
     let mut k: u64 = 0;
     while end.is_none() && k < ticks {
@@ -347,9 +556,48 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
             break;
         }
         let t = k as f64 * period;
-        bus_faults.inner_mut().set_virtual_time(k * period_ns);
+        match rt.as_mut() {
+            Some(clock) => clock.wait_tick(k),
+            None => bus_faults.inner_mut().set_tick_time(k * period_ns),
+        }
         bus_faults.pump();
+        {
+            // What came after the last tick's window belongs to it: a late Valve_Cmd (held
+            // as the latest command), heartbeats, E-stop requests from a third node. In
+            // lockstep too, so an E-stop sent between two ticks shows in the very next
+            // `Plant_Status`, and a stale command is not taken for this tick's answer. (A
+            // controller that keeps the contract sends nothing after `Valve_Cmd`, so this
+            // reads nothing and lockstep logs stay reproducible.)
+            while let Some(rx) = bus_faults.try_recv()? {
+                counters.take_bus_events(&mut bus_faults, &schedule.bus_index);
+                rec.frame(&rx)?;
+                periods.observe(&rx);
+                if rx.own {
+                    continue;
+                }
+                let seen = k.saturating_sub(1);
+                let prev = seen as f64 * period;
+                // Halted (safe state, E-stop), commands are not waited for: none is late.
+                let halted = safe_since.is_some() || estop.is_some();
+                if let Some(cmd) = inbound(
+                    &mut counters,
+                    protocol,
+                    &rx,
+                    prev,
+                    seen,
+                    &mut last_heartbeat_tick,
+                    &mut estop,
+                ) && !halted
+                {
+                    if let Some(clock) = rt.as_mut() {
+                        clock.late_command();
+                    }
+                    last_cmd = cmd;
+                }
+            }
+        }
         let safe = safe_since.is_some();
+        let estopped = estop.is_some();
         // Plant faults whose window opens or closes at this tick (they show in the
         // outputs after this tick's step).
         switch_plant_faults(
@@ -370,7 +618,9 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
 
         // 1. The plant's frames for tick k.
         let status = PlantStatusMsg {
-            mode: if safe {
+            mode: if estopped {
+                PlantMode::EStop
+            } else if safe {
                 PlantMode::SafeState
             } else {
                 PlantMode::Running
@@ -382,8 +632,8 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
                 ctrl_crc: counters.bad.crc_errors > 0,
                 ..PlantFaults::default()
             },
-            safe_state: safe,
-            estop: false,
+            safe_state: safe || estopped,
+            estop: estopped,
         };
         let sync_sent = Instant::now();
         let sync = enc.encode(&BenchMessage::Sync(SyncMsg {
@@ -454,35 +704,68 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
         // What the faults did to this tick's frames, before what the controller makes of it.
         counters.take_bus_events(&mut bus_faults, &schedule.bus_index);
 
-        // 2. The controller's answer (not waited for in the safe state).
-        let deadline = if safe {
-            sync_sent
-        } else {
-            sync_sent + response
+        // 2. The controller's answer (not waited for in the safe state or E-stop): in
+        // lockstep up to the response timeout, in real time up to the next deadline.
+        let halted = safe || estopped;
+        let deadline = match &rt {
+            _ if halted => sync_sent,
+            Some(clock) => clock.deadline_instant(k + 1),
+            None => sync_sent + response,
         };
+        // Real time: block until the spin window before the deadline, then poll up to it,
+        // so that a missing answer does not make the next tick wake late.
+        let spin_from = rt
+            .as_ref()
+            .filter(|_| !halted)
+            .map(|clock| clock.spin_start(k + 1));
         let mut answer = None;
-        while let Some(rx) = bus_faults.recv(Some(deadline))? {
+        loop {
+            let wait = match spin_from {
+                Some(s) if Instant::now() < s => s,
+                _ => deadline,
+            };
+            let Some(rx) = bus_faults.recv(Some(wait))? else {
+                if wait == deadline {
+                    break;
+                }
+                continue;
+            };
             counters.take_bus_events(&mut bus_faults, &schedule.bus_index);
             rec.frame(&rx)?;
+            periods.observe(&rx);
             if rx.own {
                 continue;
             }
-            match counters.check(protocol, &rx, t).map(|d| d.message) {
-                Some(BenchMessage::ValveCmd(cmd)) => {
-                    answer = Some(cmd);
-                    if !safe {
-                        counters
-                            .latency_us
-                            .push(sync_sent.elapsed().as_secs_f64() * 1e6);
-                        break;
-                    }
+            if let Some(cmd) = inbound(
+                &mut counters,
+                protocol,
+                &rx,
+                t,
+                k,
+                &mut last_heartbeat_tick,
+                &mut estop,
+            ) {
+                answer = Some(cmd);
+                if !halted {
+                    counters
+                        .latency_us
+                        .push(sync_sent.elapsed().as_secs_f64() * 1e6);
+                    break;
                 }
-                Some(BenchMessage::Heartbeat(_)) => last_heartbeat_tick = k,
-                _ => {}
             }
         }
         counters.take_bus_events(&mut bus_faults, &schedule.bus_index);
-        if !safe {
+        if let Some(e) = &estop {
+            // Latched (in this tick or before): held, then the run ends.
+            if (k - e.tick) as f64 * period >= SAFE_STATE_HOLD_S - 1e-12 {
+                let info = EStopInfo::of(&e.msg);
+                end = Some(End::ControllerFault(format!(
+                    "E-stop: EStop_Req from {} ({}) at t = {:.3} s",
+                    info.source, info.reason, e.t_s
+                )));
+                break;
+            }
+        } else if !safe {
             match answer {
                 Some(cmd) => {
                     last_cmd = cmd;
@@ -494,7 +777,7 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
                     counters.event(
                         t,
                         "deadline_miss",
-                        format!("no Valve_Cmd for tick {k} within {response:?}"),
+                        format!("no Valve_Cmd for tick {k} {miss_window}"),
                     );
                 }
             }
@@ -523,7 +806,7 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
         // 3. The command that drives this step.
         pipeline.push_back(last_cmd);
         let mut applied = pipeline.pop_front().unwrap_or_default();
-        if safe_since.is_some() {
+        if safe_since.is_some() || estop.is_some() {
             applied = ValveCmdMsg::default();
         }
         inputs.iter_mut().for_each(|x| *x = 0.0);
@@ -549,11 +832,15 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
                 pressure_rod: tv(c.pressure_rod),
                 command: u,
                 disturbance: load,
+                spool: tv(c.spool),
             };
-            trackers[i].push(t, refs[j].position, truth[c.position], u);
+            trackers[i].push_row(t, &rows[i]);
         }
-        rec.signals(t, safe_since.is_some(), &rows)?;
-        prepared.plant.step(period, &inputs)?;
+        rec.signals(t, safe_since.is_some() || estop.is_some(), &rows)?;
+        match rt.as_mut() {
+            Some(clock) => clock.time_step(k, || prepared.plant.step(period, &inputs))?,
+            None => prepared.plant.step(period, &inputs)?,
+        }
         k += 1;
         if let Some(p) = opts.progress {
             p(k, ticks);
@@ -561,10 +848,15 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
     }
     let loop_wall = tick_loop_start.elapsed().as_secs_f64();
     let end = end.unwrap_or(End::Completed);
+    // The normal scheduler again before anything waits on the controller.
+    let realtime_report =
+        rt.map(|clock| clock.finish(controller_cpu, rt_refused, &counters.latency_us));
 
     // The end: tell the controller, stop it, flush.
     if matches!(end, End::Completed) {
-        bus_faults.inner_mut().set_virtual_time(k * period_ns);
+        if !realtime {
+            bus_faults.inner_mut().set_tick_time(k * period_ns);
+        }
         let fin = PlantStatusMsg {
             mode: PlantMode::Finished,
             ..PlantStatusMsg::default()
@@ -575,6 +867,7 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
         while let Some(rx) = bus_faults.try_recv()? {
             if rx.own {
                 rec.frame(&rx)?;
+                periods.observe(&rx);
             }
         }
         counters.take_bus_events(&mut bus_faults, &schedule.bus_index);
@@ -588,7 +881,7 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
     let wall = wall_start.elapsed().as_secs_f64();
     let sim = k as f64 * period;
 
-    let stats = bus_faults.inner().stats();
+    let stats = bus_faults.inner().wire_stats();
     let alive_lost: u64 = [
         bench_can::protocol::MessageKind::ValveCmd,
         bench_can::protocol::MessageKind::Heartbeat,
@@ -610,7 +903,7 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
             (
                 c.name.clone(),
                 CylinderReport {
-                    metrics: t.metrics(c.reference.single_step()),
+                    metrics: t.metrics_for(&c.reference.steps()),
                 },
             )
         })
@@ -627,6 +920,12 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
         bad_frames: counters.bad.clone(),
         send_errors: counters.send_errors,
         sensor_frames_withheld: counters.sensor_withheld,
+        safe_state_trips: ["safe_state", "estop"]
+            .iter()
+            .filter_map(|k| counters.counts.get(*k))
+            .sum(),
+        periods: periods.stats(),
+        periods_untracked_frames: periods.untracked(),
     };
     let mut report = Report::new(
         &prepared.scenario,
@@ -639,7 +938,8 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
         counters.events,
         counters.counts,
     );
-    report.bus = bus;
+    report.bus = bus_name;
+    report.realtime = realtime_report;
     report.controller = spec.argv.clone();
     report.controller_pid = Some(ctrl.pid());
     report.controller_end = Some(match ended {
@@ -661,13 +961,17 @@ pub fn run(mut prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunE
         ),
     });
     report.out_dir = prepared.out_dir.clone();
+    report.evidence = Evidence {
+        cylinders: names.into_iter().zip(trackers).collect(),
+        latency_us: counters.latency_us,
+    };
     Ok(report)
 }
 
 /// Sends one of the harness's frames through the bus faults. A refusal because the
 /// harness's side is bus-off (an injected `bus_off`) is counted, not fatal.
-fn send(
-    bus: &mut FaultyBus<Host>,
+fn send<B: CanBus>(
+    bus: &mut FaultyBus<B>,
     frame: &CanAnyFrame,
     counters: &mut Counters,
 ) -> Result<(), RunError> {
@@ -736,8 +1040,8 @@ fn switch_plant_faults(
 }
 
 /// Waits for the controller's first heartbeat. `Some(end)` if the run ends here.
-fn startup(
-    host: &mut Host,
+fn startup<B: CanBus>(
+    host: &mut B,
     ctrl: &mut Supervised,
     rec: &mut Recorder,
     counters: &mut Counters,

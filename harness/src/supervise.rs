@@ -135,6 +135,12 @@ impl Supervised {
         })
     }
 
+    /// Pins the controller process to `cpu` (`sched_setaffinity`); what it starts from
+    /// now on inherits the pinning.
+    pub fn pin(&self, cpu: usize) -> std::io::Result<()> {
+        crate::realtime::sched::pin(self.pgid, cpu)
+    }
+
     /// The controller's pid (= its process group id).
     pub fn pid(&self) -> u32 {
         self.child.id()

@@ -5,9 +5,10 @@
 //! cargo bench -p plant_models --bench excavator_step -- --warm-up-time 1 --measurement-time 3
 //! ```
 //!
-//! Criterion reports the time per 2 ms step; then the real-time factor (simulated seconds per
-//! wall-clock second, one core) is measured over 60 simulated seconds of sines on all three
-//! valves and printed.
+//! Criterion reports the time per 2 ms step (default parameters: collision events on, soil
+//! off); then the real-time factor (simulated seconds per wall-clock second, one core) is
+//! measured over 60 simulated seconds of sines on all three valves and printed, also with
+//! the soil force on and with the collision queries off.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -68,4 +69,7 @@ fn main() {
     Criterion::default().configure_from_args().final_summary();
     realtime_factor("default (1 ms sub-steps)", &[]);
     realtime_factor("solver.max_substep = 2e-3", &["solver.max_substep = 2e-3"]);
+    // the reset pose has the bucket 0.38 m below the default ground: the sines dig
+    realtime_factor("soil digging on", &["soil.enabled = true"]);
+    realtime_factor("collision events off", &["collisions.enabled = false"]);
 }

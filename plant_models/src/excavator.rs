@@ -24,6 +24,46 @@
 //! | output | `<c>.load_force` | N | force the rod transmits to its pin (pressure - friction + end stop), + compressive |
 //! | output | `<c>.spool_position` | 1 | spool / full stroke, + opens P->A |
 //! | output | `<j>.angle` | rad | joint angle, URDF zero and axis: for boom, arm and bucket (axis -y) + is counter-clockwise in the side view: boom up, arm out, bucket open |
+//! | output | `soil.depth` | m | depth of the cutting edge (`soil.edge_link`) below the ground, 0 above it |
+//! | output | `soil.rake_angle` | rad | rake angle the soil force was computed at (clamped); 0 when not cutting |
+//! | output | `soil.force` | N | magnitude of the soil force on the edge (0 with `soil.enabled = false`) |
+//! | output | `soil.force_x`, `_y`, `_z` | N | the soil force on the edge, world frame |
+//! | output | `collision.count` | 1 | collisions begun since reset |
+//! | output | `collision.active` | 1 | collision pairs in contact now |
+//!
+//! The soil and collision outputs are there whatever the parameters, so that a scenario's
+//! wiring does not depend on them. Power and dissipated energy of the soil are in
+//! [`Excavator::soil_state`]; the events themselves in [`Excavator::collision_events`].
+//!
+//! # Soil
+//!
+//! With `soil.enabled = true`, the bucket's cutting edge below the ground (`[ground]`, a
+//! parry3d half-space) meets Reece's fundamental earthmoving equation with McKyes'
+//! factors, applied against the edge's velocity ([`crate::soil`] has the equations and why
+//! that direction). It is added in step 2 of every sub-step below, from the body state at
+//! the sub-step's start (explicit), capped at the impulse that stops the edge in one
+//! sub-step (from rapier's factorised mass matrix, [`MultibodyWorld::point_inverse_mass`])
+//! so that it cannot chatter about `v = 0`.
+//!
+//! # Collision events
+//!
+//! The URDF's `<collision>` boxes (cylinders, spheres, capsules) are parry3d shapes on the
+//! bodies. At the end of every step the plant tests every shape on a moving body against
+//! the ground (its support point against the normal: its deepest point) and every two shapes
+//! on bodies no joint joins directly (bucket against the cab, the undercarriage and the
+//! boom; arm against the cab and the undercarriage) with `parry3d::query::contact`. A shape
+//! below the ground with its deepest point inside `ground.dig_zone` (world `x`) is digging,
+//! not a collision. Each pair that starts or stops touching gives a [`CollisionEvent`] (link
+//! names, time, depth, point); `collision.count` counts the starts. Events are information:
+//! no contact force acts (the cylinders' end stops and joint limits keep the links apart
+//! where the machine does; a runner can fail a run on `collision.count > 0`).
+//!
+//! # Faults
+//!
+//! The same physical faults as `bench_cylinder`, per cylinder: `<c>.valve` (valve_stuck,
+//! valve_offset, valve_gain), `<c>.cylinder` (leakage_increase), and `supply`
+//! (supply_pressure_drop, one pump for all valves); sensor faults on every output come from
+//! the registry's [`crate::faults::SensorFaultLayer`].
 //!
 //! # Mechanics
 //!
@@ -96,19 +136,31 @@
 //! order in `h`: `tests/it/excavator.rs` measures 1.3 mm of rod difference between 1 ms and
 //! 0.5 ms sub-steps over a 3 s open-loop run, 0.6 mm between 0.5 and 0.25 ms.
 //!
-//! Not modelled yet (issue 3, point 4): the soil-resistance force and collision events.
-//! They belong in step 2, as further forces on the bodies (the bucket's, from a parry3d
-//! query of its collision shape against the ground), computed from the same body states.
+//! Why first order, and what a second-order coupling needs: rapier integrates the bodies by
+//! symplectic Euler and its implicit joint springs by backward Euler (`-k (q + h v+)`), both
+//! first order; the backward-Euler oil spring also damps the ~30-70 Hz hydraulic modes by
+//! about `w h / 2` (0.1 at 1 ms), which changes with the step. A trapezoidal spring (half
+//! the implicit stiffness) was tried and is worse (53.7 mm difference), the explicit
+//! spring too (74.7 mm). The 0.01 mm bound needs one implicit, second-order
+//! step of the whole state `(q, q', chamber volumes)` (ROS2, as the bench rig uses), with
+//! rapier supplying the kinematics, body Jacobians and mass matrix instead of its own step.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use rapier3d_f64::math::Vector;
+use parry3d_f64::bounding_volume::BoundingVolume;
+use parry3d_f64::query::contact;
+use parry3d_f64::shape::HalfSpace;
+use rapier3d_f64::math::{Pose, Vector};
 use rapier3d_f64::prelude::MassProperties;
 use serde::{Deserialize, Deserializer, Serialize};
 
 use crate::bench_cylinder::SolverParams;
 use crate::config::{ConfigError, FieldError, ParamDoc, Validator};
+use crate::faults::{
+    ActuatorFaultTargets, FaultClass, FaultError, FaultKind, FaultTargetSpec, check_target,
+    supply_target,
+};
 use crate::hydraulics::circuit::substeps;
 use crate::hydraulics::{
     Actuator, ActuatorParams, AmplifierParams, AntiCavitationParams, CylinderParams,
@@ -116,6 +168,7 @@ use crate::hydraulics::{
 };
 use crate::multibody::{Frame, MultibodyModel, MultibodyWorld, WorldOptions};
 use crate::plant::{Plant, PortSpec, StepError, Unit};
+use crate::soil::{GroundParams, SoilModel, SoilParams, depth_below};
 
 /// Registry name of this plant.
 pub const NAME: &str = "excavator";
@@ -148,6 +201,26 @@ pub struct ExcavatorParams {
     pub initial: InitialParams,
     /// Integration.
     pub solver: SolverParams,
+    /// The ground surface and the digging zone.
+    pub ground: GroundParams,
+    /// Soil resistance on the bucket's cutting edge.
+    pub soil: SoilParams,
+    /// Collision events.
+    pub collisions: CollisionParams,
+}
+
+/// `[collisions]`: which collision events the plant reports (no contact forces).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CollisionParams {
+    /// Query the collision geometry at the end of every step.
+    pub enabled: bool,
+}
+
+impl Default for CollisionParams {
+    fn default() -> Self {
+        Self { enabled: true }
+    }
 }
 
 /// `[mechanics]`.
@@ -376,6 +449,9 @@ impl Default for ExcavatorParams {
             cylinders: default_cylinders(),
             initial: InitialParams::default(),
             solver: SolverParams::default(),
+            ground: GroundParams::default(),
+            soil: SoilParams::default(),
+            collisions: CollisionParams::default(),
         }
     }
 }
@@ -420,6 +496,8 @@ impl ExcavatorParams {
         v.section("solver", |v| {
             v.in_range("max_substep", self.solver.max_substep, 1e-5, 1e-2);
         });
+        v.section("ground", |v| self.ground.validate(v));
+        v.section("soil", |v| self.soil.validate(v));
         v.finish()
     }
 }
@@ -596,6 +674,7 @@ fn geometry(
 struct Cyl {
     geo: CylinderGeometry,
     act: Actuator,
+    targets: ActuatorFaultTargets,
     force: RodForce,
     x: f64,
     v: f64,
@@ -620,6 +699,76 @@ struct Kin {
     jac: f64,
 }
 
+/// The soil force at the cutting edge in the last sub-step (the `soil.*` outputs).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SoilState {
+    /// Depth of the edge below the ground, m.
+    pub depth: f64,
+    /// Rake angle the force was computed at (clamped), rad; 0 when not cutting.
+    pub rake: f64,
+    /// Force on the bucket at the edge, world frame, N.
+    pub force: Vector,
+    /// Power of the force over the sub-step, `force . v1` with the edge velocity at its
+    /// end, W (<= 0: the soil takes energy out).
+    pub power: f64,
+    /// Energy the soil has taken out since reset, J (>= 0).
+    pub energy: f64,
+}
+
+/// A change in contact between two collision shapes, or a shape and the ground.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CollisionEvent {
+    /// Plant time at the end of the step that saw the change, s.
+    pub time: f64,
+    /// First link (URDF name).
+    pub a: String,
+    /// Second link, or `ground`.
+    pub b: String,
+    /// `true`: contact began; `false`: it ended.
+    pub started: bool,
+    /// Penetration depth when it began, m (0 for an end).
+    pub depth: f64,
+    /// Deepest point of `a` in the world frame, m (when it began; zeros for an end).
+    pub point: [f64; 3],
+}
+
+/// One pair of shapes the plant watches: shape index `a` against shape `b` or the ground.
+#[derive(Debug, Clone)]
+struct CollisionPair {
+    a: usize,
+    b: Option<usize>,
+    active: bool,
+}
+
+/// The pairs to watch: every shape on a moving body against the ground, and every two
+/// shapes on bodies that no joint connects directly (a body and its joint's parent always
+/// touch at the pin).
+fn collision_pairs(model: &MultibodyModel) -> Vec<CollisionPair> {
+    let shapes = &model.collisions;
+    let mut pairs = Vec::new();
+    for (a, sa) in shapes.iter().enumerate() {
+        if sa.body != 0 {
+            pairs.push(CollisionPair {
+                a,
+                b: None,
+                active: false,
+            });
+        }
+        for (b, sb) in shapes.iter().enumerate().skip(a + 1) {
+            if sa.body != sb.body && model.joint_between(sa.body, sb.body).is_none() {
+                // the moving body first, so that `a` is the one that hits
+                let (a, b) = if sa.body >= sb.body { (a, b) } else { (b, a) };
+                pairs.push(CollisionPair {
+                    a,
+                    b: Some(b),
+                    active: false,
+                });
+            }
+        }
+    }
+    pairs
+}
+
 /// The excavator plant. See the [module docs](self).
 pub struct Excavator {
     params: ExcavatorParams,
@@ -634,6 +783,15 @@ pub struct Excavator {
     outputs: Vec<f64>,
     f_ext: Vec<f64>,
     time: f64,
+    supply_drop: f64,
+    soil: SoilModel,
+    ground: (HalfSpace, Pose),
+    edge: Frame,
+    pivot: Frame,
+    soil_state: SoilState,
+    pairs: Vec<CollisionPair>,
+    events: Vec<CollisionEvent>,
+    event_count: u64,
 }
 
 impl std::fmt::Debug for Excavator {
@@ -806,6 +964,7 @@ impl Excavator {
             .into_iter()
             .map(|geo| Cyl {
                 act: Actuator::new(&params.cylinders[&geo.name].actuator()),
+                targets: ActuatorFaultTargets::new(&geo.name),
                 geo,
                 force: zero_force(),
                 x: 0.0,
@@ -895,6 +1054,70 @@ impl Excavator {
                 )
                 .map_err(dup)?;
         }
+        for (name, unit, what) in [
+            (
+                "soil.depth",
+                Unit::Metre,
+                "depth of the bucket's cutting edge below the ground",
+            ),
+            (
+                "soil.rake_angle",
+                Unit::Radian,
+                "rake angle of the blade to the direction of travel (0: not cutting)",
+            ),
+            (
+                "soil.force",
+                Unit::Newton,
+                "magnitude of the soil force on the cutting edge",
+            ),
+            (
+                "soil.force_x",
+                Unit::Newton,
+                "soil force on the cutting edge, world x",
+            ),
+            (
+                "soil.force_y",
+                Unit::Newton,
+                "soil force on the cutting edge, world y",
+            ),
+            (
+                "soil.force_z",
+                Unit::Newton,
+                "soil force on the cutting edge, world z",
+            ),
+            (
+                "collision.count",
+                Unit::Dimensionless,
+                "collisions begun since reset",
+            ),
+            (
+                "collision.active",
+                Unit::Dimensionless,
+                "pairs in contact now",
+            ),
+        ] {
+            spec = spec.output(name, unit, what, None).map_err(dup)?;
+        }
+        let frame_of = |field: &str, link: &str| {
+            model.frames.get(link).copied().ok_or_else(|| {
+                err(
+                    field,
+                    format!("link `{link}` does not exist in {urdf_file}"),
+                )
+            })
+        };
+        let edge = frame_of("soil.edge_link", &params.soil.edge_link)?;
+        let pivot = frame_of("soil.pivot_link", &params.soil.pivot_link)?;
+        if edge.body != pivot.body || model.body_joint[edge.body].is_none() {
+            return Err(err(
+                "soil.pivot_link",
+                format!(
+                    "`{}` and `{}` must be on the same moving body",
+                    params.soil.edge_link, params.soil.pivot_link
+                ),
+            ));
+        }
+        let pairs = collision_pairs(&model);
         let opts = WorldOptions {
             joint_limits: params.mechanics.joint_limits,
             limit_margin: params.mechanics.limit_margin,
@@ -905,6 +1128,8 @@ impl Excavator {
         let world = MultibodyWorld::new(&model, gravity, opts, &initial_q);
         let n_out = spec.outputs().len();
         let n_cyl = cyls.len();
+        let soil = SoilModel::new(&params.soil);
+        let ground = params.ground.shape();
         let mut s = Self {
             supply: Supply::from(&params.supply),
             params,
@@ -918,6 +1143,15 @@ impl Excavator {
             outputs: vec![0.0; n_out],
             f_ext: vec![0.0; n_cyl],
             time: 0.0,
+            supply_drop: 0.0,
+            soil,
+            ground,
+            edge,
+            pivot,
+            soil_state: SoilState::default(),
+            pairs,
+            events: Vec::new(),
+            event_count: 0,
         };
         s.reset();
         Ok(s)
@@ -946,6 +1180,161 @@ impl Excavator {
     /// The hydraulic actuator of cylinder `i` (port order).
     pub fn actuator(&self, i: usize) -> &Actuator {
         &self.cyls[i].act
+    }
+
+    /// The soil force in the last sub-step, and the energy the soil has taken out.
+    pub fn soil_state(&self) -> &SoilState {
+        &self.soil_state
+    }
+
+    /// The soil model (Reece's equation with the `[soil]` parameters).
+    pub fn soil_model(&self) -> &SoilModel {
+        &self.soil
+    }
+
+    /// The collision events of the last step (contacts begun or ended), in pair order.
+    pub fn collision_events(&self) -> &[CollisionEvent] {
+        &self.events
+    }
+
+    /// The pairs in contact now, as `(link, link or "ground")`.
+    pub fn active_contacts(&self) -> Vec<(&str, &str)> {
+        self.pairs
+            .iter()
+            .filter(|p| p.active)
+            .map(|p| self.pair_names(p))
+            .collect()
+    }
+
+    fn pair_names(&self, p: &CollisionPair) -> (&str, &str) {
+        let shapes = &self.model.collisions;
+        (
+            shapes[p.a].link.as_str(),
+            p.b.map_or("ground", |b| shapes[b].link.as_str()),
+        )
+    }
+
+    /// The supply pressures in force (after a supply-drop fault).
+    pub fn supply(&self) -> Supply {
+        Supply {
+            pressure: (self.supply.pressure - self.supply_drop).max(self.supply.return_pressure),
+            return_pressure: self.supply.return_pressure,
+        }
+    }
+
+    fn targets(&self) -> Vec<FaultTargetSpec> {
+        let mut t: Vec<FaultTargetSpec> =
+            self.cyls.iter().flat_map(|c| c.targets.specs()).collect();
+        t.push(supply_target());
+        t
+    }
+
+    /// Adds the soil force on the cutting edge for the coming sub-step (explicit: from the
+    /// state at the sub-step's start) and records it. See [`crate::soil`].
+    fn apply_soil(&mut self, h: f64) {
+        let (p, v) = self.world.point(&self.edge);
+        let (ground, pose) = &self.ground;
+        let depth = depth_below(ground, pose, p);
+        let mut st = SoilState {
+            depth,
+            energy: self.soil_state.energy,
+            ..SoilState::default()
+        };
+        if depth > 0.0 {
+            // in the plane of the bucket joint's motion
+            let j = self.model.body_joint[self.edge.body].expect("checked at build");
+            let (_, n) = self.joint_axis(j);
+            let vp = v - n * n.dot(v);
+            let speed = vp.length();
+            let (pivot, _) = self.world.point(&self.pivot);
+            let blade = pivot - p;
+            let blade = blade - n * n.dot(blade);
+            if speed > 1e-9 && blade.length() > 1e-9 {
+                let t = vp / speed;
+                let alpha = blade.normalize().dot(-t).clamp(-1.0, 1.0).acos();
+                let g = self.gravity.length();
+                let r = self.soil.resistance(depth, alpha, g);
+                let mut mag = r.force * (speed / self.soil.params().regularisation_velocity).tanh();
+                // explicit Coulomb-like force: never more than stops the edge in one
+                // sub-step, or it would chatter about v = 0 (and pump energy in)
+                if let Some(inv_m) = self.world.point_inverse_mass(j, p, t)
+                    && inv_m > 0.0
+                {
+                    mag = mag.min(speed / (inv_m * h));
+                }
+                let f = -t * mag;
+                self.world.add_force_at_point(self.edge.body, f, p);
+                st.rake = self.soil.clamp_rake(alpha);
+                st.force = f;
+            }
+        }
+        self.soil_state = st;
+    }
+
+    /// After the sub-step: the work of the soil force over the sub-step, `F . v1 h` with the
+    /// edge velocity at its end (rapier's positions advance with the end velocity).
+    fn account_soil(&mut self, h: f64) {
+        let st = &mut self.soil_state;
+        if st.force != Vector::ZERO {
+            let (_, v1) = self.world.point(&self.edge);
+            let work = st.force.dot(v1) * h;
+            st.power = work / h;
+            st.energy -= work;
+        }
+    }
+
+    /// Queries every collision pair and records the contacts that began or ended.
+    fn detect_collisions(&mut self) {
+        self.events.clear();
+        let shapes = &self.model.collisions;
+        let world_pose = |i: usize| self.world.pose(shapes[i].body) * shapes[i].pose;
+        let zone = self.params.ground.dig_zone;
+        let (ground, gpose) = &self.ground;
+        for k in 0..self.pairs.len() {
+            let pair = &self.pairs[k];
+            let pa = world_pose(pair.a);
+            let shape = &*shapes[pair.a].shape;
+            // (depth, deepest point of `a`) when the two overlap
+            let hit: Option<(f64, Vector)> = match pair.b {
+                Some(b) => {
+                    let (pb, other) = (world_pose(b), &*shapes[b].shape);
+                    // bounding boxes first: most pairs are far apart
+                    if shape.compute_aabb(&pa).intersects(&other.compute_aabb(&pb)) {
+                        contact(&pa, shape, &pb, other, 0.0)
+                            .ok()
+                            .flatten()
+                            .filter(|c| c.dist < 0.0)
+                            .map(|c| (-c.dist, c.point1))
+                    } else {
+                        None
+                    }
+                }
+                // a convex shape's deepest point is its support point against the normal
+                None => shape.as_support_map().and_then(|sm| {
+                    let deepest = sm.support_point(&pa, -(gpose.rotation * ground.normal));
+                    let d = depth_below(ground, gpose, deepest);
+                    // below the ground inside the digging zone is digging (a trench)
+                    let digging = (zone[0]..=zone[1]).contains(&deepest.x);
+                    (d > 0.0 && !digging).then_some((d, deepest))
+                }),
+            };
+            let now = hit.is_some();
+            if now != pair.active {
+                let (a, b) = self.pair_names(pair);
+                let (depth, point) = hit.map_or((0.0, [0.0; 3]), |(d, p)| (d, [p.x, p.y, p.z]));
+                let ev = CollisionEvent {
+                    time: self.time,
+                    a: a.to_owned(),
+                    b: b.to_owned(),
+                    started: now,
+                    depth,
+                    point,
+                };
+                self.event_count += u64::from(now);
+                self.events.push(ev);
+                self.pairs[k].active = now;
+            }
+        }
     }
 
     /// Kinetic + gravitational potential energy of the bodies, J (from rapier's body states).
@@ -1013,6 +1402,21 @@ impl Excavator {
             self.outputs[k] = self.world.joint_position(j);
             k += 1;
         }
+        let st = &self.soil_state;
+        let active = self.pairs.iter().filter(|p| p.active).count();
+        for v in [
+            st.depth,
+            st.rake,
+            st.force.length(),
+            st.force.x,
+            st.force.y,
+            st.force.z,
+            self.event_count as f64,
+            active as f64,
+        ] {
+            self.outputs[k] = v;
+            k += 1;
+        }
     }
 }
 
@@ -1029,6 +1433,13 @@ impl Plant for Excavator {
         self.world = MultibodyWorld::new(&self.model, self.gravity, self.opts, &self.initial_q);
         self.time = 0.0;
         self.f_ext.fill(0.0);
+        self.supply_drop = 0.0;
+        self.soil_state = SoilState::default();
+        self.events.clear();
+        self.event_count = 0;
+        for p in &mut self.pairs {
+            p.active = false;
+        }
         let tau = self.gravity_torques();
         let level = self
             .params
@@ -1060,6 +1471,8 @@ impl Plant for Excavator {
             return Err(StepError::BadTimeStep(dt));
         }
         let hyd = self.params.mechanics.hydraulics;
+        let soil = self.params.soil.enabled;
+        let supply = self.supply();
         let max_sub = self.params.solver.max_substep;
         let n = substeps(dt, max_sub);
         let h = dt / n as f64;
@@ -1086,9 +1499,9 @@ impl Plant for Excavator {
                         // mid-sub-step force: the valve flows' share of dF/dt, half a step on
                         let x = k.l - c.geo.closed_length;
                         let e = c.act.chamber_volumes();
-                        let ev =
-                            c.act
-                                .hydraulics(x, k.ldot, e, c.act.spool_opening(), &self.supply);
+                        let ev = c
+                            .act
+                            .hydraulics(x, k.ldot, e, c.act.spool_opening(), &supply);
                         let cyl = c.act.cylinder();
                         let flows = [
                             ev.de[0] + cyl.cap_area() * k.ldot,
@@ -1110,7 +1523,13 @@ impl Plant for Excavator {
                 self.world.add_force_at_point(base_body, -k.u * f, k.pb);
                 kins.push(k);
             }
+            if soil {
+                self.apply_soil(h);
+            }
             self.world.step(h);
+            if soil {
+                self.account_soil(h);
+            }
             for i in 0..self.cyls.len() {
                 let k1 = self.kin(i);
                 let k0 = kins[i];
@@ -1124,7 +1543,7 @@ impl Plant for Excavator {
                 if hyd {
                     c.force = c
                         .act
-                        .step_with_motion(h, inputs[2 * i], &self.supply, motion, max_sub)
+                        .step_with_motion(h, inputs[2 * i], &supply, motion, max_sub)
                         .map_err(|source| StepError::Solver {
                             time: self.time,
                             source,
@@ -1135,6 +1554,9 @@ impl Plant for Excavator {
             }
         }
         self.time += dt;
+        if self.params.collisions.enabled {
+            self.detect_collisions();
+        }
         self.update_outputs();
         if !self.outputs.iter().all(|v| v.is_finite()) {
             return Err(StepError::NonFiniteState {
@@ -1150,6 +1572,63 @@ impl Plant for Excavator {
 
     fn time(&self) -> f64 {
         self.time
+    }
+
+    fn fault_targets(&self) -> Vec<FaultTargetSpec> {
+        self.targets()
+    }
+
+    fn set_fault(&mut self, target: &str, kind: FaultKind) -> Result<(), FaultError> {
+        kind.validate()?;
+        check_target(&self.targets(), target, kind.class())?;
+        if let FaultKind::SupplyPressureDrop { drop } = kind {
+            self.supply_drop = drop;
+            return Ok(());
+        }
+        let c = self
+            .cyls
+            .iter_mut()
+            .find(|c| c.targets.owns(target))
+            .expect("check_target found it");
+        let spool = c.act.spool_opening();
+        ActuatorFaultTargets::set(c.act.faults_mut(), spool, kind);
+        Ok(())
+    }
+
+    fn clear_fault(&mut self, target: &str, class: FaultClass) -> Result<bool, FaultError> {
+        check_target(&self.targets(), target, class)?;
+        if class == FaultClass::SupplyPressureDrop {
+            return Ok(std::mem::replace(&mut self.supply_drop, 0.0) != 0.0);
+        }
+        let c = self
+            .cyls
+            .iter_mut()
+            .find(|c| c.targets.owns(target))
+            .expect("check_target found it");
+        Ok(ActuatorFaultTargets::clear(c.act.faults_mut(), class))
+    }
+
+    fn clear_all_faults(&mut self) {
+        for c in &mut self.cyls {
+            *c.act.faults_mut() = Default::default();
+        }
+        self.supply_drop = 0.0;
+    }
+
+    fn active_faults(&self) -> Vec<(String, FaultKind)> {
+        let mut out = Vec::new();
+        for c in &self.cyls {
+            c.targets.active(c.act.faults(), &mut out);
+        }
+        if self.supply_drop != 0.0 {
+            out.push((
+                "supply".to_owned(),
+                FaultKind::SupplyPressureDrop {
+                    drop: self.supply_drop,
+                },
+            ));
+        }
+        out
     }
 
     fn reseed(&mut self, seed: u64) {

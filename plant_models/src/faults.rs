@@ -7,7 +7,10 @@
 //! decorator that the [registry](crate::registry) puts around every plant it builds, so a
 //! third-party plant gets bias, drift, noise, stuck and dropout for free. Valve, supply and
 //! leakage faults change the physics and live inside the plant
-//! ([`ActuatorFaults`](crate::hydraulics::ActuatorFaults)); the layer forwards them.
+//! ([`ActuatorFaults`]); the layer forwards them. A plant with several valve-controlled
+//! cylinders names their targets with one [`ActuatorFaultTargets`] each (`<cyl>.valve`,
+//! `<cyl>.cylinder`) plus the shared [`supply_target`], and checks requests with
+//! [`check_target`] (the excavator does).
 //!
 //! The runner switches faults on and off between steps, at any time, with
 //! [`Plant::set_fault`] and [`Plant::clear_fault`]; a fault set between steps shows in the
@@ -47,6 +50,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::hydraulics::ActuatorFaults;
 use crate::plant::{Plant, PortSpec, StepError};
 
 /// How a dropped-out sensor reads.
@@ -321,6 +325,169 @@ pub enum FaultError {
         /// The class.
         class: FaultClass,
     },
+}
+
+/// The physical fault targets of one valve-controlled cylinder: `<name>.valve` (stuck,
+/// offset, gain) and `<name>.cylinder` (leakage), applied to its
+/// [`ActuatorFaults`]. A multi-cylinder plant keeps one per cylinder and offers the shared
+/// [`supply_target`] once.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ActuatorFaultTargets {
+    /// `<name>.valve`.
+    pub valve: String,
+    /// `<name>.cylinder`.
+    pub cylinder: String,
+}
+
+impl ActuatorFaultTargets {
+    /// The classes a `<name>.valve` target takes.
+    pub const VALVE_CLASSES: [FaultClass; 3] = [
+        FaultClass::ValveStuck,
+        FaultClass::ValveOffset,
+        FaultClass::ValveGain,
+    ];
+
+    /// The targets of cylinder `name`.
+    pub fn new(name: &str) -> Self {
+        Self {
+            valve: format!("{name}.valve"),
+            cylinder: format!("{name}.cylinder"),
+        }
+    }
+
+    /// Both target specs (valve, then cylinder).
+    pub fn specs(&self) -> [FaultTargetSpec; 2] {
+        [
+            FaultTargetSpec {
+                name: self.valve.clone(),
+                classes: Self::VALVE_CLASSES.to_vec(),
+            },
+            FaultTargetSpec {
+                name: self.cylinder.clone(),
+                classes: vec![FaultClass::LeakageIncrease],
+            },
+        ]
+    }
+
+    /// Whether `target` is one of these two.
+    pub fn owns(&self, target: &str) -> bool {
+        target == self.valve || target == self.cylinder
+    }
+
+    /// Applies an actuator fault (already checked against [`check_target`]); `spool_now`
+    /// is the normalised spool position a `valve_stuck` without a position freezes.
+    ///
+    /// # Panics
+    ///
+    /// On a sensor or supply class (the caller's target check admits neither here).
+    pub fn set(faults: &mut ActuatorFaults, spool_now: f64, kind: FaultKind) {
+        match kind {
+            FaultKind::ValveStuck { position } => {
+                faults.valve_stuck = Some(position.unwrap_or(spool_now))
+            }
+            FaultKind::ValveOffset { offset } => faults.valve_offset = offset,
+            FaultKind::ValveGain { factor } => faults.valve_gain = factor,
+            FaultKind::LeakageIncrease { internal, external } => {
+                faults.extra_internal_leakage = internal;
+                faults.extra_external_leakage = external;
+            }
+            other => unreachable!("not an actuator fault: {other:?}"),
+        }
+    }
+
+    /// Clears one actuator fault class; returns whether it was active.
+    ///
+    /// # Panics
+    ///
+    /// On a sensor or supply class.
+    pub fn clear(faults: &mut ActuatorFaults, class: FaultClass) -> bool {
+        let healthy = ActuatorFaults::default();
+        match class {
+            FaultClass::ValveStuck => faults.valve_stuck.take().is_some(),
+            FaultClass::ValveOffset => {
+                std::mem::replace(&mut faults.valve_offset, healthy.valve_offset)
+                    != healthy.valve_offset
+            }
+            FaultClass::ValveGain => {
+                std::mem::replace(&mut faults.valve_gain, healthy.valve_gain) != healthy.valve_gain
+            }
+            FaultClass::LeakageIncrease => {
+                let was = faults.extra_internal_leakage != healthy.extra_internal_leakage
+                    || faults.extra_external_leakage != healthy.extra_external_leakage;
+                faults.extra_internal_leakage = healthy.extra_internal_leakage;
+                faults.extra_external_leakage = healthy.extra_external_leakage;
+                was
+            }
+            other => unreachable!("not an actuator fault class: {other}"),
+        }
+    }
+
+    /// Appends the active faults of `faults` as `(target, kind)` pairs.
+    pub fn active(&self, faults: &ActuatorFaults, out: &mut Vec<(String, FaultKind)>) {
+        let healthy = ActuatorFaults::default();
+        if let Some(p) = faults.valve_stuck {
+            out.push((
+                self.valve.clone(),
+                FaultKind::ValveStuck { position: Some(p) },
+            ));
+        }
+        if faults.valve_offset != healthy.valve_offset {
+            out.push((
+                self.valve.clone(),
+                FaultKind::ValveOffset {
+                    offset: faults.valve_offset,
+                },
+            ));
+        }
+        if faults.valve_gain != healthy.valve_gain {
+            out.push((
+                self.valve.clone(),
+                FaultKind::ValveGain {
+                    factor: faults.valve_gain,
+                },
+            ));
+        }
+        if faults.extra_internal_leakage != healthy.extra_internal_leakage
+            || faults.extra_external_leakage != healthy.extra_external_leakage
+        {
+            out.push((
+                self.cylinder.clone(),
+                FaultKind::LeakageIncrease {
+                    internal: faults.extra_internal_leakage,
+                    external: faults.extra_external_leakage,
+                },
+            ));
+        }
+    }
+}
+
+/// The `supply` target (supply pressure drop), shared by every valve on the pump.
+pub fn supply_target() -> FaultTargetSpec {
+    FaultTargetSpec {
+        name: "supply".to_owned(),
+        classes: vec![FaultClass::SupplyPressureDrop],
+    }
+}
+
+/// Checks that `target` is among `targets` and takes `class`: [`FaultError::UnknownTarget`]
+/// (listing the valid ones) or [`FaultError::WrongClass`] otherwise.
+pub fn check_target(
+    targets: &[FaultTargetSpec],
+    target: &str,
+    class: FaultClass,
+) -> Result<(), FaultError> {
+    match targets.iter().find(|t| t.name == target) {
+        None => Err(FaultError::UnknownTarget {
+            target: target.to_owned(),
+            valid: targets.iter().map(|t| t.name.clone()).collect(),
+        }),
+        Some(t) if !t.classes.contains(&class) => Err(FaultError::WrongClass {
+            target: target.to_owned(),
+            class,
+            accepted: t.classes.clone(),
+        }),
+        Some(_) => Ok(()),
+    }
 }
 
 #[derive(Debug, Clone, Default)]

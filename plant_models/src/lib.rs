@@ -9,6 +9,7 @@ pub mod hydraulics;
 pub mod multibody;
 pub mod plant;
 pub mod registry;
+pub mod soil;
 pub mod solver;
 
 pub use bench_cylinder::{BenchCylinder, BenchCylinderParams};

@@ -8,18 +8,18 @@
 #
 # Interfaces: vcan0 (classical MTU 16) and vcan1 (CAN FD, mtu 72).
 #
-# PENDING (issue 7; later sessions add these as checks, here, in this order):
-#   hil-run-bucket-lockstep      `hil run` of a bucket scenario in lockstep over
-#                                socketcan:vcan0 with bench-controller, criteria passed
-#   candump-capture-equals-log   `candump -L vcan0` during that run: its capture decodes
-#                                through the DBC to the same frames and count as the
-#                                harness's own log
-#   estop-by-cansend             `cansend vcan0 014#...` injects EStop_Req; Plant_Status
-#                                shows Plant_EStop=1 within one tick
-#   realtime-500hz-10s           real-time mode at 500 Hz for 10 s; latency and deadline
-#                                figures as INFO (an emulated CPU is slow)
-# Nothing of these runs yet: they are not stubs, and they do not count as passed.
-PENDING="hil-run-bucket-lockstep candump-capture-equals-log estop-by-cansend realtime-500hz-10s"
+# Issue 7's `hil run` checks come last: hil-run-bucket-lockstep (the shipped bucket step
+# in lockstep over socketcan:vcan0 with bench-controller, criteria passed),
+# candump-capture-equals-log (`candump -L vcan0` during that run decodes to the same
+# frames and count as the harness's bus.log) and realtime-500hz-10s (real time, 500 Hz,
+# 10 s; its figures are INFO lines: an emulated CPU is slow).
+#
+# estop-by-cansend: `cansend vcan0 014#...` mid-run; the next tick's Plant_Status must
+# show Plant_EStop=1 (the runner reads what arrived between two ticks before it publishes
+# the next one, in lockstep as in real time).
+#
+# PENDING: checks that run but are not counted yet (`pending NAME FUNCTION`); none now.
+PENDING=""
 
 export PATH=/usr/sbin:/usr/bin:/sbin:/bin
 export RUST_BACKTRACE=1
@@ -38,6 +38,9 @@ fail() {
   echo "FAIL $1: $2"
   failed=$((failed + 1))
 }
+# info TEXT: an INFO line on the console from inside a check (its other output goes to a
+# file, shown only on failure).
+info() { echo "INFO $*" >&3; }
 # why REASON: the reason a check gives for failing.
 why() { echo "$*" >"$W/why"; }
 
@@ -46,12 +49,26 @@ check() {
   name=$1
   shift
   rm -f "$W/why"
-  if "$@" >"$W/$name.out" 2>&1; then
+  # fd 3 is the console, for `info` lines of passing checks.
+  if "$@" 3>&1 >"$W/$name.out" 2>&1; then
     pass "$name"
   else
     st=$?
     tail -n 40 "$W/$name.out" | sed 's/^/  | /'
     if [ -s "$W/why" ]; then fail "$name" "$(cat "$W/why")"; else fail "$name" "exit status $st"; fi
+  fi
+}
+
+# pending NAME FUNCTION: runs a check that is not counted yet (see PENDING): its result
+# is an INFO line.
+pending() {
+  name=$1
+  shift
+  rm -f "$W/why"
+  if "$@" 3>&1 >"$W/$name.out" 2>&1; then
+    echo "INFO pending $name: passed this time (not counted)"
+  else
+    echo "INFO pending $name: failed (not counted): $(cat "$W/why" 2>/dev/null)"
   fi
 }
 
@@ -324,6 +341,205 @@ canplayer_replays_a_hil_log() {
   }
 }
 
+# --- (c) `hil run` over SocketCAN ------------------------------------------------------
+F=/work/fixtures
+BUCKET_STEP=$F/scenarios/bucket_step.toml
+
+# json_get FILE DOTTED.KEY: a value of report.json (pretty-printed by serde_json: one key
+# per line), e.g. `json_get report.json can.deadline_misses`. Keys inside arrays are not
+# reachable; busybox has no jq.
+json_get() {
+  awk -v want="$2" '
+    {
+      key = ""; rest = $0
+      if (match($0, /"[^"]*": /)) { key = substr($0, RSTART + 1, RLENGTH - 4); rest = substr($0, RSTART + RLENGTH) }
+      sub(/^[ \t]+/, "", rest)
+      if (rest ~ /^\{/) { depth++; stack[depth] = key; next }
+      if ($0 ~ /^[ \t]*\}/) { depth--; next }
+      path = ""
+      for (i = 2; i <= depth; i++) path = path stack[i] "."
+      if (path key == want) { v = rest; sub(/,$/, "", v); gsub(/"/, "", v); print v; exit }
+    }' "$1"
+}
+
+# The shipped bucket step, lockstep, over vcan0, with `candump -L vcan0` recording beside
+# it; the capture is compared by candump_capture_equals_log.
+hil_run_bucket_lockstep() {
+  before=$(receivers vcan0)
+  candump -L vcan0 >"$W/lock-candump.log" &
+  cd_pid=$!
+  wait_receivers vcan0 $((before + 1)) || return 1
+  timeout 120 hil run "$BUCKET_STEP" --bus socketcan:vcan0 --out "$W/lock" >"$W/lock.out" 2>&1
+  st=$?
+  # candump writes what it has and exits on SIGINT.
+  kill -INT $cd_pid
+  wait $cd_pid
+  cat "$W/lock.out"
+  [ -s "$W/lock/report.json" ] || {
+    why "hil run exited $st without a report.json"
+    return 1
+  }
+  verdict=$(json_get "$W/lock/report.json" verdict)
+  info "lockstep over vcan0: verdict $verdict, sim $(json_get "$W/lock/report.json" sim_time_s) s in" \
+    "$(json_get "$W/lock/report.json" wall_time_s) s wall, $(json_get "$W/lock/report.json" can.frames_total) frames," \
+    "latency p50 $(json_get "$W/lock/report.json" can.latency_us.p50) us p99 $(json_get "$W/lock/report.json" can.latency_us.p99) us"
+  [ "$st" -eq 0 ] && [ "$verdict" = pass ] || {
+    why "hil run --bus socketcan:vcan0 exited $st, verdict '$verdict' ($(json_get "$W/lock/report.json" reason))"
+    return 1
+  }
+  [ "$(json_get "$W/lock/report.json" bus)" = socketcan:vcan0 ] || {
+    why "report.json bus is '$(json_get "$W/lock/report.json" bus)', not socketcan:vcan0"
+    return 1
+  }
+}
+
+# candump's capture of that run and the harness's bus.log decode through the DBC to the
+# same frames, as many as report.json counts. Compared over the run's window (candump
+# also sees what the controller sends after the harness has closed its log) and as sets
+# of frames: frames of two senders in flight at once (the harness's last reference
+# frame, the controller's answer) may be listed in either order; the order and the raw
+# timestamps are reported as INFO.
+candump_capture_equals_log() {
+  [ -s "$W/lock/bus.log" ] && [ -s "$W/lock-candump.log" ] || {
+    why "no bus.log or candump capture from hil-run-bucket-lockstep"
+    return 1
+  }
+  hil bus decode "$W/lock/bus.log" >"$W/lock-log.dec" || {
+    why "hil bus decode bus.log exited $?"
+    return 1
+  }
+  hil bus decode "$W/lock-candump.log" >"$W/lock-cd.dec" || {
+    why "hil bus decode of candump's capture exited $?"
+    return 1
+  }
+  cut -d' ' -f2- "$W/lock-log.dec" >"$W/lock-log.frames"
+  cut -d' ' -f2- "$W/lock-cd.dec" >"$W/lock-cd.all"
+  nl=$(grep -c . "$W/lock-log.frames")
+  nall=$(grep -c . "$W/lock-cd.all")
+  # candump's lines from bus.log's first frame to its last.
+  set -- $(awk -v a="$(head -n 1 "$W/lock-log.frames")" -v b="$(tail -n 1 "$W/lock-log.frames")" \
+    '$0 == a && !s { s = NR } $0 == b { e = NR } END { print s + 0, e + 0 }' "$W/lock-cd.all")
+  first=$1
+  last=$2
+  [ "$first" -gt 0 ] && [ "$last" -ge "$first" ] || {
+    why "candump's capture ($nall frames) does not contain bus.log's first and last frames"
+    return 1
+  }
+  sed -n "${first},${last}p" "$W/lock-cd.all" >"$W/lock-cd.frames"
+  nc=$(grep -c . "$W/lock-cd.frames")
+  outside=$((nall - nc))
+  if [ $outside -gt 0 ]; then
+    info "candump saw $outside frames outside the harness's log: $(awk -v s="$first" -v e="$last" 'NR < s || NR > e { print $1 }' "$W/lock-cd.all" | sort | uniq -c | tr -s ' \n' ' ')"
+  fi
+  sort "$W/lock-log.frames" >"$W/lock-log.sorted"
+  sort "$W/lock-cd.frames" >"$W/lock-cd.sorted"
+  if ! cmp -s "$W/lock-log.sorted" "$W/lock-cd.sorted"; then
+    diff "$W/lock-log.sorted" "$W/lock-cd.sorted" | head -n 20
+    why "decoded frames differ (< bus.log, > candump, sorted): bus.log $nl frames, candump $nc in the run's window"
+    return 1
+  fi
+  total=$(json_get "$W/lock/report.json" can.frames_total)
+  [ "$nl" -eq "$nc" ] && [ "$nl" -eq "${total:-0}" ] || {
+    why "bus.log $nl frames, candump $nc, report.json can.frames_total $total"
+    return 1
+  }
+  moved=$(diff "$W/lock-log.frames" "$W/lock-cd.frames" | grep -c '^<')
+  # The raw lines (kernel timestamps included), sorted: the same when both read the same
+  # kernel timestamps.
+  sort "$W/lock/bus.log" >"$W/lock-log.raw"
+  sed -n "${first},${last}p" "$W/lock-candump.log" | sort >"$W/lock-cd.raw"
+  if cmp -s "$W/lock-log.raw" "$W/lock-cd.raw"; then raw="the same raw lines, timestamps included"; else
+    raw="raw lines differ, e.g. bus.log '$(diff "$W/lock-log.raw" "$W/lock-cd.raw" | grep -m1 '^<' | cut -c3-)' candump '$(diff "$W/lock-log.raw" "$W/lock-cd.raw" | grep -m1 '^>' | cut -c3-)'"; fi
+  info "candump -L vcan0 and bus.log: $nl frames each, the same decoded frames; $moved listed in another order; $raw"
+}
+
+# EStop_Req from the Harness for Button, alive 1: 014#A23101. Byte 0 is the DBC's CRC-8
+# over data id 14 00 and bytes 31 01 (computed with cantools and the CRC of
+# examples/python/p_controller.py; the runner checks it, a wrong CRC would not latch).
+ESTOP_FRAME=014#A23101
+estop_by_cansend() {
+  # Long enough not to end by itself: the E-stop ends it (exit 3, controller_fault).
+  timeout 120 hil run "$BUCKET_STEP" --bus socketcan:vcan0 --duration 60 --out "$W/estop" >"$W/estop.out" 2>&1 &
+  run_pid=$!
+  # Once 50 ticks have gone by (Sync frames, id 010), the frame goes in mid-run.
+  timeout 60 candump -L -n 50 vcan0,010:7FF >/dev/null || {
+    kill $run_pid 2>/dev/null
+    why "no 50 Sync frames on vcan0 within 60 s"
+    return 1
+  }
+  cansend vcan0 $ESTOP_FRAME || {
+    why "cansend vcan0 $ESTOP_FRAME failed"
+    return 1
+  }
+  wait $run_pid
+  st=$?
+  cat "$W/estop.out"
+  [ -s "$W/estop/bus.log" ] || {
+    why "hil run exited $st without a bus.log"
+    return 1
+  }
+  hil bus decode "$W/estop/bus.log" >"$W/estop.dec" || {
+    why "hil bus decode bus.log exited $?"
+    return 1
+  }
+  # From the request on: the Syncs until the first Plant_Status showing the E-stop. The
+  # tick the request arrived in may still report Running (its status was on its way); the
+  # next tick's must show it: exactly one Sync in between.
+  awk '/ EStop_Req / && !on { on = 1; print; next }
+    on && / Sync / { syncs++ }
+    on && / Plant_Status / && !/Plant_EStop=1/ { print "running " $0 }
+    on && / Plant_Status .*Plant_EStop=1/ { print; print "syncs " syncs + 0; exit }' \
+    "$W/estop.dec" >"$W/estop.after"
+  cut -c1-160 "$W/estop.after"
+  grep -q ' EStop_Req .*EStop_Source=3 (Harness) EStop_Reason=1 (Button)' "$W/estop.after" || {
+    why "bus.log has no EStop_Req from the Harness for Button"
+    return 1
+  }
+  grep -q '^[0-9.]* Plant_Status .*Plant_Mode=4 (EStop) .*Plant_SafeState=1 Plant_EStop=1$' "$W/estop.after" || {
+    why "no Plant_Status in mode EStop with Plant_SafeState=1 Plant_EStop=1 after the EStop_Req"
+    return 1
+  }
+  syncs=$(sed -n 's/^syncs //p' "$W/estop.after")
+  [ "$syncs" -eq 1 ] || {
+    why "$syncs Syncs between the EStop_Req and the first Plant_Status showing it (expected 1: the next tick)"
+    return 1
+  }
+  same_tick=$(grep -c '^running ' "$W/estop.after")
+  [ "$st" -eq 3 ] && grep -q '"kind": "estop"' "$W/estop/report.json" || {
+    why "hil run exited $st (expected 3, controller_fault by E-stop) or report.json has no estop event"
+    return 1
+  }
+  info "E-stop by cansend: shown by the next tick's Plant_Status ($same_tick status of the request's own tick still Running); run ended at $(json_get "$W/estop/report.json" sim_time_s) s: $(json_get "$W/estop/report.json" reason)"
+}
+
+# Real time at 500 Hz (the scenario's 2 ms period) for 10 s over vcan0. Informational:
+# the figures are INFO lines; the check fails only if the run could not be carried out
+# (no report, a harness error). The watchdog is relaxed so that a slow emulated CPU still
+# runs the whole 10 s.
+realtime_500hz_10s() {
+  awk -v f="$F" '
+    /^mode = / { print "mode = \"realtime\""; next }
+    /^duration = / { print "duration = 10.0"; next }
+    { gsub(/\.\.\/plants\//, f "/plants/"); gsub(/\.\.\/gains\//, f "/gains/"); print }
+    /^\[controller\]/ { print "max_consecutive_misses = 1000000"; print "heartbeat_timeout_s = 10.0" }
+  ' "$BUCKET_STEP" >"$W/rt.toml"
+  grep -E '^(mode|duration|max_consecutive_misses|heartbeat_timeout_s) ' "$W/rt.toml"
+  timeout 120 hil run "$W/rt.toml" --bus socketcan:vcan0 --out "$W/rt" >"$W/rt.out" 2>&1
+  st=$?
+  cat "$W/rt.out"
+  r=$W/rt/report.json
+  [ -s "$r" ] && [ "$st" -le 3 ] || {
+    why "hil run --mode realtime exited $st$([ -s "$r" ] || echo ' without a report.json')"
+    return 1
+  }
+  info "realtime 500 Hz over vcan0: verdict $(json_get "$r" verdict), sim $(json_get "$r" sim_time_s) s in $(json_get "$r" wall_time_s) s wall;" \
+    "deadline misses $(json_get "$r" can.deadline_misses), late commands $(json_get "$r" realtime.late_commands), ticks late by a period $(json_get "$r" realtime.ticks_late_by_a_period)"
+  info "realtime cycle lateness us: p50 $(json_get "$r" realtime.cycle_lateness_us.p50) p99 $(json_get "$r" realtime.cycle_lateness_us.p99)" \
+    "max $(json_get "$r" realtime.cycle_lateness_us.max); Sync->Valve_Cmd latency us: p50 $(json_get "$r" can.latency_us.p50)" \
+    "p99 $(json_get "$r" can.latency_us.p99) max $(json_get "$r" can.latency_us.max); plant step us p99 $(json_get "$r" realtime.plant_step_us.p99);" \
+    "SCHED_FIFO $(json_get "$r" realtime.granted.sched_fifo) cpu $(json_get "$r" realtime.granted.cpu) mlock $(json_get "$r" realtime.granted.mlock)"
+}
+
 # --- run -----------------------------------------------------------------------------
 check modules-loaded load_modules
 check vcan-interfaces make_interfaces
@@ -335,8 +551,12 @@ check hil-dump-equals-candump-classic same_log_mixed
 check hil-dump-equals-candump-fd same_log_fd
 check candump-log-decodes-through-dbc candump_log_decodes_through_the_dbc
 check canplayer-replays-hil-log canplayer_replays_a_hil_log
+check hil-run-bucket-lockstep hil_run_bucket_lockstep
+check candump-capture-equals-log candump_capture_equals_log
+check estop-by-cansend estop_by_cansend
+check realtime-500hz-10s realtime_500hz_10s
 
 read -r up _ </proc/uptime
 echo "INFO kernel $(uname -r) ($KVER), $(nproc) CPUs, checks done ${up} s after the kernel started"
-echo "INFO pending checks (issue 7, not run): $PENDING"
+[ -z "$PENDING" ] || echo "INFO pending checks (issue 7, run but not counted): $PENDING"
 echo "$passed passed, $failed failed"

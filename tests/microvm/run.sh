@@ -8,7 +8,8 @@
 #   tests/microvm/run.sh --no-build   # use the binaries already in target/release
 #   tests/microvm/run.sh --keep       # keep the staged initramfs tree (target/microvm/root)
 #
-# Environment: HIL_MICROVM_TIMEOUT (s, default 300: the VM is killed after it),
+# Environment: HIL_MICROVM_WORK (staging directory, default target/microvm: give two
+# concurrent runs different ones), HIL_MICROVM_TIMEOUT (s, default 300: the VM is killed after it),
 # HIL_MICROVM_MEM (MiB, default 1024), HIL_MICROVM_MACHINE (default q35),
 # HIL_MICROVM_ACCEL (default tcg; kvm where it works), HIL_MICROVM_KERNEL (a
 # /boot/vmlinuz-* to use; default the newest).
@@ -43,7 +44,7 @@ done
 
 timeout_s=${HIL_MICROVM_TIMEOUT:-300}
 mem=${HIL_MICROVM_MEM:-1024}
-work=$root/target/microvm
+work=${HIL_MICROVM_WORK:-$root/target/microvm}
 t_start=$(date +%s)
 
 say() { printf 'microvm: %s\n' "$*" >&2; }
@@ -114,8 +115,10 @@ if [ $build -eq 1 ]; then
   itbin=$(grep -o '"executable":"[^"]*/deps/it-[^"]*"' "$work/build.json" | tail -1 | cut -d'"' -f4)
 else
   # The newest it-* test binary that has the vcan:: tests (other crates have an `it` too).
+  # grep reads all of --list: `grep -q` would stop early, the binary would die of SIGPIPE
+  # and pipefail would call the match a failure.
   itbin=$(ls -1t target/release/deps/it-* 2>/dev/null | grep -v '\.d$' \
-    | while read -r f; do "$f" --list 2>/dev/null | grep -q '^vcan::' && echo "$f" && break; done || true)
+    | while read -r f; do "$f" --list 2>/dev/null | grep '^vcan::' >/dev/null && echo "$f" && break; done || true)
 fi
 [ -x "${itbin:-}" ] || die "bench_can's integration-test binary not found (cargo test -p bench_can --test it --no-run)"
 for b in hil bench-controller; do
@@ -178,6 +181,12 @@ cp "$here/init" "$stage/init"
 cp "$here/checks.sh" "$stage/checks.sh"
 chmod +x "$stage/init" "$stage/checks.sh"
 cp "$root/fixtures/bench.dbc" "$stage/work/bench.dbc"
+# The shipped bucket scenario and what it names (plant parameters, gains), at the same
+# relative paths, for the `hil run` checks.
+for f in scenarios/bucket_step.toml plants/bench_cylinder.toml gains/pid_bench.toml; do
+  mkdir -p "$stage/work/fixtures/$(dirname "$f")"
+  cp "$root/fixtures/$f" "$stage/work/fixtures/$f"
+done
 {
   echo "KVER=$kver"
   echo "BUILD_HOST=$(uname -n)"

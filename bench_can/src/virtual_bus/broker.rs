@@ -44,6 +44,21 @@ pub struct HostConfig {
     /// tens of seconds at bench rates: a test bus should not lose frames because the
     /// machine is busy, but memory must stay bounded.
     pub backlog_limit: usize,
+    /// Deliver the frames the host itself sends in batches: they are put on the
+    /// modelled wire (stamped, arbitrated, counted) at once, but reach each other
+    /// participant as one socket record ([`message::Kind::FrameBatch`]) when the host
+    /// next waits — [`CanBus::recv`], [`Host::service`] — or on [`Host::flush_sends`]
+    /// (and when dropped), instead of one record each at `send`.
+    ///
+    /// Why: a lockstep tick sends six to ten frames and then waits for the answer; one
+    /// `send(2)` here and one `recv(2)` in the controller instead of one pair per frame
+    /// is most of a tick's cost outside the plant. Order, timestamps, filters and
+    /// receive-own are unchanged; only the moment the frames leave this process moves
+    /// to the host's next wait, which is the moment a lockstep runner waits for the
+    /// answer anyway. Off by default: a host that sends without ever waiting (or
+    /// flushing) would hold its frames. Participants must be [`super::Client`]s of
+    /// this version (older ones refuse the batch record).
+    pub batch_sends: bool,
 }
 
 impl Default for HostConfig {
@@ -52,6 +67,7 @@ impl Default for HostConfig {
             wire: WireConfig::default(),
             virtual_time: false,
             backlog_limit: 1 << 20,
+            batch_sends: false,
         }
     }
 }
@@ -94,9 +110,42 @@ struct Participant {
     dropped: u64,
     dead: Option<String>,
     pending: VecDeque<CanAnyFrame>,
+    /// The host's own frames not yet handed to the socket: a [`message::Kind::FrameBatch`]
+    /// record being filled (empty: none), see [`HostConfig::batch_sends`].
+    batch: Vec<u8>,
 }
 
 impl Participant {
+    /// Adds one of the host's frames to this participant's batch, handing the batch to
+    /// the socket first if it is full.
+    fn batch_frame(&mut self, frame: &CanAnyFrame, ts: u64, own: bool, limit: usize) {
+        if self.dead.is_some() {
+            return;
+        }
+        if !self.batch.is_empty() && message::batch_is_full(&self.batch) {
+            self.flush_batch(limit);
+        }
+        if self.batch.is_empty() {
+            message::begin_batch(&mut self.batch);
+        }
+        message::push_batch_entry(&mut self.batch, frame, ts, own);
+    }
+
+    /// Hands the pending batch to the socket (or the backlog).
+    fn flush_batch(&mut self, limit: usize) {
+        if self.batch.is_empty() {
+            return;
+        }
+        let mut batch = std::mem::take(&mut self.batch);
+        if !self.push(&batch, limit) {
+            // `push` counted the record; every frame in it is lost.
+            self.dropped += message::batch_len(&batch) as u64 - 1;
+        }
+        // Keep the allocation for the next batch.
+        batch.clear();
+        self.batch = batch;
+    }
+
     /// Queues one encoded message, sending at once when nothing is waiting.
     fn push(&mut self, bytes: &[u8], limit: usize) -> bool {
         if self.dead.is_some() {
@@ -164,6 +213,8 @@ pub struct Host {
     enc: Vec<u8>,
     enc_own: Vec<u8>,
     rx: Vec<u8>,
+    /// The poll set of [`Host::service`], kept to be reused.
+    fds: Vec<libc::pollfd>,
 }
 
 /// Most events kept; later ones are counted in the last.
@@ -228,6 +279,7 @@ impl Host {
             enc: Vec::with_capacity(MAX_MESSAGE),
             enc_own: Vec::with_capacity(MAX_MESSAGE),
             rx: vec![0u8; MAX_MESSAGE + 1],
+            fds: Vec::new(),
         })
     }
 
@@ -309,6 +361,17 @@ impl Host {
     fn transmit(&mut self, frame: &CanAnyFrame, from: Sender) {
         let slot = self.wire.transmit(self.clock_ns(), frame);
         let ts = slot.end_ns;
+        let limit = self.cfg.backlog_limit;
+        if from == Sender::Local && self.cfg.batch_sends {
+            // Into each receiver's batch; it leaves at the host's next wait.
+            for p in &mut self.participants {
+                if p.filters.accepts(frame) {
+                    p.batch_frame(frame, ts, false, limit);
+                }
+            }
+            self.deliver_local(frame, ts, true);
+            return;
+        }
         message::encode(
             &Message::Frame {
                 frame: *frame,
@@ -325,15 +388,22 @@ impl Host {
             },
             &mut self.enc_own,
         );
-        let limit = self.cfg.backlog_limit;
         for (i, p) in self.participants.iter_mut().enumerate() {
             let own = from == Sender::Remote(i);
             if (own && !p.recv_own) || !p.filters.accepts(frame) {
                 continue;
             }
+            // The host's batched frames went on the wire first: they go out first.
+            p.flush_batch(limit);
             p.push(if own { &self.enc_own } else { &self.enc }, limit);
         }
-        let own = from == Sender::Local;
+        self.deliver_local(frame, ts, from == Sender::Local);
+    }
+
+    /// Hands the host's own participant a frame, if its filters (and receive-own, for
+    /// `own` frames) let it through.
+    fn deliver_local(&mut self, frame: &CanAnyFrame, ts: u64, own: bool) {
+        let limit = self.cfg.backlog_limit;
         if (!own || self.local_recv_own) && self.local_filters.accepts(frame) {
             if self.inbox.len() < limit {
                 self.inbox.push_back(Received {
@@ -462,6 +532,7 @@ impl Host {
                         dropped: 0,
                         dead: None,
                         pending: VecDeque::new(),
+                        batch: Vec::new(),
                     });
                     self.event(id, EventKind::Joined, String::new());
                 }
@@ -471,10 +542,34 @@ impl Host {
         }
     }
 
+    /// Hands the frames the host sent and batched ([`HostConfig::batch_sends`]) to the
+    /// sockets: one record per participant. [`CanBus::recv`] and [`Host::service`] do
+    /// this first; call it where the host sends and then does not wait.
+    pub fn flush_sends(&mut self) {
+        let limit = self.cfg.backlog_limit;
+        for p in &mut self.participants {
+            p.flush_batch(limit);
+        }
+    }
+
     /// Serves the sockets once: waits until something is ready or `deadline` passes,
     /// accepts newcomers, reads and handles every waiting message, delivers frames.
     pub fn service(&mut self, deadline: Option<Instant>) -> io::Result<()> {
-        let mut fds = Vec::with_capacity(1 + self.participants.len());
+        self.flush_sends();
+        // The poll set is rebuilt in a buffer kept across calls: a spinning receive
+        // calls this in a tight loop, and must not allocate every round.
+        let mut fds = std::mem::take(&mut self.fds);
+        let result = self.service_with(&mut fds, deadline);
+        self.fds = fds;
+        result
+    }
+
+    fn service_with(
+        &mut self,
+        fds: &mut Vec<libc::pollfd>,
+        deadline: Option<Instant>,
+    ) -> io::Result<()> {
+        fds.clear();
         fds.push(libc::pollfd {
             fd: self.listener.as_raw_fd(),
             events: libc::POLLIN,
@@ -491,7 +586,7 @@ impl Host {
                 revents: 0,
             });
         }
-        if sys::poll_until(&mut fds, deadline)? == 0 {
+        if sys::poll_until(fds, deadline)? == 0 {
             return Ok(());
         }
         let count = self.participants.len();
@@ -575,6 +670,7 @@ impl Host {
 
 impl Drop for Host {
     fn drop(&mut self) {
+        self.flush_sends();
         let _ = std::fs::remove_file(&self.path);
     }
 }
@@ -587,6 +683,9 @@ impl CanBus for Host {
     }
 
     fn recv(&mut self, deadline: Option<Instant>) -> Result<Option<Received>, BusError> {
+        // Batched frames leave before we look at our own inbox: the others must not
+        // wait while we read our echoes.
+        self.flush_sends();
         let spin_end = sys::spin_until(deadline);
         loop {
             if let Some(r) = self.inbox.pop_front() {
@@ -606,6 +705,11 @@ impl CanBus for Host {
             })?;
             if sys::passed(deadline) {
                 return Ok(self.inbox.pop_front());
+            }
+            if self.inbox.is_empty() && wait == Some(now) {
+                // Spinning: yield between rounds so that a peer waiting for this CPU on a
+                // loaded machine gets it (see `Client`'s wait; free on an idle one).
+                std::thread::yield_now();
             }
         }
     }

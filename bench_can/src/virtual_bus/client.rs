@@ -18,6 +18,14 @@ use crate::sys;
 /// How long to wait for the broker's answer to a request.
 const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
 
+/// What one read from the socket gave.
+enum Read {
+    /// A message.
+    Message(Message),
+    /// A frame batch, now at the end of the queue.
+    Queued,
+}
+
 /// One participant on a virtual bus served elsewhere.
 pub struct Client {
     spec: String,
@@ -124,7 +132,7 @@ impl Client {
     }
 
     /// Reads one message, waiting until `deadline`.
-    fn read_message(&mut self, deadline: Option<Instant>) -> Result<Option<Message>, BusError> {
+    fn read_message(&mut self, deadline: Option<Instant>) -> Result<Option<Read>, BusError> {
         let spin_end = sys::spin_until(deadline);
         loop {
             match seqpacket::recv(self.sock.as_raw_fd(), &mut self.rx, true)
@@ -136,13 +144,33 @@ impl Client {
                         what: format!("record of {n} bytes, longer than any message"),
                     });
                 }
+                Recv::Record(n) if message::is_batch(&self.rx[..n]) => {
+                    // A batch of frames (the host's tick): straight into the queue,
+                    // without the allocation of the generic decode.
+                    let (rx, queue) = (&self.rx[..n], &mut self.queue);
+                    let mut latest = 0;
+                    message::decode_batch(rx, |f| {
+                        latest = latest.max(f.timestamp);
+                        queue.push_back(Received {
+                            frame: f.frame,
+                            timestamp: Timestamp(f.timestamp),
+                            own: f.own,
+                        });
+                    })
+                    .map_err(|e| BusError::Protocol {
+                        bus: self.spec.clone(),
+                        what: e.to_string(),
+                    })?;
+                    self.now_ns = self.now_ns.max(latest);
+                    return Ok(Some(Read::Queued));
+                }
                 Recv::Record(n) => {
-                    return message::decode(&self.rx[..n]).map(Some).map_err(|e| {
-                        BusError::Protocol {
+                    return message::decode(&self.rx[..n])
+                        .map(|m| Some(Read::Message(m)))
+                        .map_err(|e| BusError::Protocol {
                             bus: self.spec.clone(),
                             what: e.to_string(),
-                        }
-                    });
+                        });
                 }
                 Recv::Closed => {
                     return Err(BusError::Disconnected {
@@ -156,7 +184,12 @@ impl Client {
                 return Ok(None);
             }
             if Instant::now() < spin_end {
-                std::hint::spin_loop();
+                // Yield rather than burn the CPU: on a machine with more runnable tasks
+                // than cores (a loaded 2-core CI runner) the peer we are waiting for may
+                // need this very CPU, and a plain spin kept it off for a whole time
+                // slice (lockstep round trips of ~0.4 ms instead of ~15 us). On an idle
+                // machine `sched_yield` returns at once and the spin is as quick.
+                std::thread::yield_now();
                 continue;
             }
             let mut pfd = libc::pollfd {
@@ -173,7 +206,12 @@ impl Client {
         self.write(&Message::StatsRequest)?;
         let deadline = Instant::now() + REPLY_TIMEOUT;
         loop {
-            match self.read_message(Some(deadline))? {
+            let msg = match self.read_message(Some(deadline))? {
+                Some(Read::Queued) => continue,
+                Some(Read::Message(m)) => Some(m),
+                None => None,
+            };
+            match msg {
                 Some(Message::StatsReply(s)) => return Ok(s),
                 Some(Message::Welcome(w)) => self.welcome(w),
                 Some(Message::Frame {
@@ -243,13 +281,22 @@ impl CanBus for Client {
             return Ok(Some(r));
         }
         loop {
-            match self.read_message(deadline)? {
+            let msg = match self.read_message(deadline)? {
                 None => return Ok(None),
-                Some(Message::Frame {
+                Some(Read::Queued) => {
+                    if let Some(r) = self.queue.pop_front() {
+                        return Ok(Some(r));
+                    }
+                    continue;
+                }
+                Some(Read::Message(m)) => m,
+            };
+            match msg {
+                Message::Frame {
                     frame,
                     timestamp,
                     own,
-                }) => {
+                } => {
                     self.now_ns = self.now_ns.max(timestamp);
                     return Ok(Some(Received {
                         frame,
@@ -257,14 +304,14 @@ impl CanBus for Client {
                         own,
                     }));
                 }
-                Some(Message::Error(e)) => {
+                Message::Error(e) => {
                     return Err(BusError::Protocol {
                         bus: self.spec.clone(),
                         what: format!("broker refused: {e}"),
                     });
                 }
-                Some(Message::Welcome(w)) => self.welcome(w),
-                Some(_) => {}
+                Message::Welcome(w) => self.welcome(w),
+                _ => {}
             }
         }
     }

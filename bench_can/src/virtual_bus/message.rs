@@ -12,7 +12,21 @@
 //! | 3 | 1 | reserved, 0 |
 //! | 4 | 4 | aux: filter count, error mask, switch value, participant id |
 //! | 8 | 8 | timestamp, ns of bus time |
-//! | 16 | … | body: a 16- or 72-byte frame, filters, text, or statistics |
+//! | 16 | … | body: a 16- or 72-byte frame, filters, text, statistics, or a batch of frames |
+//!
+//! A **frame batch** ([`Kind::FrameBatch`], broker to participant only) carries several
+//! frames in one record, so that the frames a lockstep tick puts on the bus reach a
+//! participant in one `send(2)`/`recv(2)` pair instead of one pair per frame (see
+//! `Host`'s `HostConfig::batch_sends`). `aux` is the number of frames; the body is one
+//! entry per frame, in wire order, each a 16-byte entry header followed by the frame:
+//!
+//! | offset | size | field |
+//! |---|---|---|
+//! | 0 | 8 | timestamp, ns of bus time |
+//! | 8 | 1 | flags (bit 0: own message echoed back) |
+//! | 9 | 1 | frame size: 16 (`can_frame`) or 72 (`canfd_frame`) |
+//! | 10 | 6 | reserved, 0 |
+//! | 16 | 16 or 72 | the frame |
 //!
 //! Everything read from a socket is validated ([`decode`]): bytes from another process
 //! are untrusted, and garbage produces a [`MessageError`] naming what is wrong.
@@ -26,10 +40,19 @@ use crate::frame::{self, CANFD_MTU, CanAnyFrame, RawFrameError};
 pub const MAGIC: u8 = 0xCB;
 /// Header length.
 pub const HEADER: usize = 16;
-/// Largest message: header plus the largest body (a filter list of 64 entries).
-pub const MAX_MESSAGE: usize = HEADER + 8 * MAX_FILTERS;
+/// Largest message: header plus the largest body (a full frame batch; a filter list of
+/// 64 entries is smaller).
+pub const MAX_MESSAGE: usize = HEADER + MAX_BATCH_BODY;
 /// Most filters one participant may set (the kernel allows more; 64 is plenty here).
 pub const MAX_FILTERS: usize = 64;
+/// Most frames in one [`Kind::FrameBatch`] record (a lockstep tick sends six to ten).
+pub const MAX_BATCH_FRAMES: usize = 32;
+/// Size of the entry header before each frame of a batch.
+pub const BATCH_ENTRY_HEADER: usize = 16;
+/// Largest batch body: [`MAX_BATCH_FRAMES`] CAN FD frames with their entry headers.
+pub const MAX_BATCH_BODY: usize = MAX_BATCH_FRAMES * (BATCH_ENTRY_HEADER + CANFD_MTU);
+/// Longest text (Hello label, Error) a message carries; longer text is cut.
+const MAX_TEXT: usize = 8 * MAX_FILTERS;
 
 /// Message kinds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -55,6 +78,8 @@ pub enum Kind {
     Welcome = 9,
     /// The broker refused a message.
     Error = 10,
+    /// Several frames in one record (broker to participant).
+    FrameBatch = 11,
 }
 
 impl Kind {
@@ -70,6 +95,7 @@ impl Kind {
             8 => Kind::Hello,
             9 => Kind::Welcome,
             10 => Kind::Error,
+            11 => Kind::FrameBatch,
             _ => return None,
         })
     }
@@ -148,6 +174,19 @@ pub enum Message {
     Welcome(Welcome),
     /// A refusal, with the reason.
     Error(String),
+    /// Several frames, in wire order ([`Kind::FrameBatch`]).
+    FrameBatch(Vec<BatchedFrame>),
+}
+
+/// One frame of a [`Message::FrameBatch`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatchedFrame {
+    /// The frame.
+    pub frame: CanAnyFrame,
+    /// End of frame on the wire.
+    pub timestamp: u64,
+    /// Echo of the receiver's own frame.
+    pub own: bool,
 }
 
 /// Why bytes are not a message.
@@ -179,6 +218,9 @@ pub enum MessageError {
     /// Text that is not UTF-8.
     #[error("text is not UTF-8")]
     Text,
+    /// A frame batch whose entries do not add up to its body.
+    #[error("frame batch: {0}")]
+    Batch(String),
 }
 
 fn header(out: &mut Vec<u8>, kind: Kind, flags: u8, aux: u32, ts: u64) {
@@ -224,7 +266,7 @@ pub fn encode(msg: &Message, out: &mut Vec<u8>) {
         Message::Hello(label) => {
             header(out, Kind::Hello, 0, 0, 0);
             let b = label.as_bytes();
-            out.extend_from_slice(&b[..b.len().min(MAX_MESSAGE - HEADER)]);
+            out.extend_from_slice(&b[..b.len().min(MAX_TEXT)]);
         }
         Message::Welcome(w) => {
             header(
@@ -240,9 +282,129 @@ pub fn encode(msg: &Message, out: &mut Vec<u8>) {
         Message::Error(text) => {
             header(out, Kind::Error, 0, 0, 0);
             let b = text.as_bytes();
-            out.extend_from_slice(&b[..b.len().min(MAX_MESSAGE - HEADER)]);
+            out.extend_from_slice(&b[..b.len().min(MAX_TEXT)]);
+        }
+        Message::FrameBatch(frames) => {
+            begin_batch(out);
+            for f in frames.iter().take(MAX_BATCH_FRAMES) {
+                push_batch_entry(out, &f.frame, f.timestamp, f.own);
+            }
         }
     }
+}
+
+/// Starts a [`Kind::FrameBatch`] record in `out` (cleared first), with no frames yet.
+pub fn begin_batch(out: &mut Vec<u8>) {
+    header(out, Kind::FrameBatch, 0, 0, 0);
+}
+
+/// Frames in the batch record `out` (started by [`begin_batch`]).
+pub fn batch_len(out: &[u8]) -> usize {
+    u32_at(out, 4) as usize
+}
+
+/// Appends one frame to the batch record `out` and counts it in the header. The caller
+/// keeps a batch at [`MAX_BATCH_FRAMES`] or fewer (see [`batch_is_full`]).
+pub fn push_batch_entry(out: &mut Vec<u8>, frame: &CanAnyFrame, timestamp: u64, own: bool) {
+    let mut raw = [0u8; CANFD_MTU];
+    let n = frame::to_raw_bytes(frame, &mut raw);
+    out.extend_from_slice(&timestamp.to_le_bytes());
+    out.push(u8::from(own));
+    out.push(n as u8);
+    out.extend_from_slice(&[0u8; 6]);
+    out.extend_from_slice(&raw[..n]);
+    let count = batch_len(out) as u32 + 1;
+    out[4..8].copy_from_slice(&count.to_le_bytes());
+}
+
+/// Whether the batch record `out` holds [`MAX_BATCH_FRAMES`] frames.
+pub fn batch_is_full(out: &[u8]) -> bool {
+    batch_len(out) >= MAX_BATCH_FRAMES
+}
+
+/// Whether `bytes` is a [`Kind::FrameBatch`] record (by its header; [`decode_batch`]
+/// validates the rest).
+pub fn is_batch(bytes: &[u8]) -> bool {
+    bytes.len() >= HEADER && bytes[0] == MAGIC && bytes[1] == Kind::FrameBatch as u8
+}
+
+/// Decodes and validates a [`Kind::FrameBatch`] record, handing each frame to `each` in
+/// order, without allocating. Nothing is handed over unless the whole record is valid.
+pub fn decode_batch(
+    bytes: &[u8],
+    mut each: impl FnMut(BatchedFrame),
+) -> Result<usize, MessageError> {
+    let count = check_batch(bytes)?;
+    let mut at = HEADER;
+    for _ in 0..count {
+        let size = usize::from(bytes[at + 9]);
+        let body = &bytes[at + BATCH_ENTRY_HEADER..at + BATCH_ENTRY_HEADER + size];
+        each(BatchedFrame {
+            // Valid: check_batch has decoded every frame once already.
+            frame: frame::from_raw_bytes(body)?,
+            timestamp: u64_at(bytes, at),
+            own: bytes[at + 8] & 1 != 0,
+        });
+        at += BATCH_ENTRY_HEADER + size;
+    }
+    Ok(count)
+}
+
+/// Checks a batch record's framing and every frame in it; returns the frame count.
+fn check_batch(bytes: &[u8]) -> Result<usize, MessageError> {
+    if bytes.len() < HEADER {
+        return Err(MessageError::Short(bytes.len()));
+    }
+    if bytes.len() > MAX_MESSAGE {
+        return Err(MessageError::Long(bytes.len()));
+    }
+    if bytes[0] != MAGIC {
+        return Err(MessageError::Magic(bytes[0]));
+    }
+    if bytes[1] != Kind::FrameBatch as u8 {
+        return Err(MessageError::Batch(format!(
+            "a record of kind {} is not a frame batch",
+            bytes[1]
+        )));
+    }
+    let count = u32_at(bytes, 4) as usize;
+    if count == 0 || count > MAX_BATCH_FRAMES {
+        return Err(MessageError::Batch(format!(
+            "{count} frames; a batch holds 1 to {MAX_BATCH_FRAMES}"
+        )));
+    }
+    let mut at = HEADER;
+    for i in 0..count {
+        if at + BATCH_ENTRY_HEADER > bytes.len() {
+            return Err(MessageError::Batch(format!(
+                "entry {i} of {count} starts past the end of the {}-byte record",
+                bytes.len()
+            )));
+        }
+        let size = usize::from(bytes[at + 9]);
+        if size != frame::CAN_MTU && size != CANFD_MTU {
+            return Err(MessageError::Batch(format!(
+                "entry {i}: frame size {size}, expected {} or {CANFD_MTU}",
+                frame::CAN_MTU
+            )));
+        }
+        let end = at + BATCH_ENTRY_HEADER + size;
+        if end > bytes.len() {
+            return Err(MessageError::Batch(format!(
+                "entry {i} of {count} runs past the end of the {}-byte record",
+                bytes.len()
+            )));
+        }
+        frame::from_raw_bytes(&bytes[at + BATCH_ENTRY_HEADER..end])?;
+        at = end;
+    }
+    if at != bytes.len() {
+        return Err(MessageError::Batch(format!(
+            "{} bytes after the last of {count} entries",
+            bytes.len() - at
+        )));
+    }
+    Ok(count)
 }
 
 fn u64_at(b: &[u8], at: usize) -> u64 {
@@ -338,6 +500,11 @@ pub fn decode(bytes: &[u8]) -> Result<Message, MessageError> {
             })
         }
         Kind::Error => Message::Error(String::from_utf8_lossy(body).into_owned()),
+        Kind::FrameBatch => {
+            let mut frames = Vec::new();
+            decode_batch(bytes, |f| frames.push(f))?;
+            Message::FrameBatch(frames)
+        }
     })
 }
 
@@ -385,6 +552,18 @@ mod tests {
                 data_bitrate: 2,
             }),
             Message::Error("no".into()),
+            Message::FrameBatch(vec![
+                BatchedFrame {
+                    frame,
+                    timestamp: 7,
+                    own: false,
+                },
+                BatchedFrame {
+                    frame: fd,
+                    timestamp: 8,
+                    own: true,
+                },
+            ]),
         ];
         let mut buf = Vec::new();
         for m in msgs {
@@ -416,5 +595,70 @@ mod tests {
             decode(&b),
             Err(MessageError::Frame(RawFrameError::ClassicLength(12)))
         ));
+    }
+
+    #[test]
+    fn batch_framing_errors_are_named_and_nothing_is_handed_over() {
+        let f = frame::build(0x123, &[1, 2, 3], false, 0).unwrap();
+        let mut b = Vec::new();
+        begin_batch(&mut b);
+        for i in 0..3 {
+            push_batch_entry(&mut b, &f, i, false);
+        }
+        assert_eq!(batch_len(&b), 3);
+        assert!(is_batch(&b));
+        let mut seen = Vec::new();
+        assert_eq!(decode_batch(&b, |x| seen.push(x.timestamp)), Ok(3));
+        assert_eq!(seen, [0, 1, 2]);
+
+        // One byte short: the last entry runs past the end; no frame is handed over.
+        let mut handed = 0;
+        let e = decode_batch(&b[..b.len() - 1], |_| handed += 1).unwrap_err();
+        assert!(
+            e.to_string().contains("entry 2 of 3 runs past the end"),
+            "{e}"
+        );
+        assert_eq!(handed, 0);
+        // A count that claims more entries than there are.
+        let mut more = b.clone();
+        more[4] = 4;
+        assert!(
+            decode(&more)
+                .unwrap_err()
+                .to_string()
+                .contains("entry 3 of 4")
+        );
+        // Trailing bytes, a bad size byte, an empty batch.
+        let mut tail = b.clone();
+        tail.push(0);
+        assert!(
+            decode(&tail)
+                .unwrap_err()
+                .to_string()
+                .contains("1 bytes after")
+        );
+        let mut size = b.clone();
+        size[HEADER + 9] = 20;
+        assert!(
+            decode(&size)
+                .unwrap_err()
+                .to_string()
+                .contains("frame size 20")
+        );
+        let mut empty = Vec::new();
+        begin_batch(&mut empty);
+        assert!(decode(&empty).unwrap_err().to_string().contains("0 frames"));
+    }
+
+    #[test]
+    fn a_full_batch_of_fd_frames_fits_the_largest_message() {
+        let fd = frame::build(0x7FF, &[0xFF; 64], true, 1).unwrap();
+        let mut b = Vec::new();
+        begin_batch(&mut b);
+        while !batch_is_full(&b) {
+            push_batch_entry(&mut b, &fd, u64::MAX, true);
+        }
+        assert_eq!(b.len(), MAX_MESSAGE);
+        assert_eq!(decode_batch(&b, |_| {}), Ok(MAX_BATCH_FRAMES));
     }
 }

@@ -19,6 +19,14 @@
 //! * **Virtual time**: once a participant (the lockstep runner) sets the clock, the bus
 //!   stamps frames from that clock instead of the wall clock, so a lockstep run's log
 //!   is the same bit for bit every time.
+//! * **Batched delivery** (opt-in, [`HostConfig::batch_sends`]): the frames a hosting
+//!   runner sends in one tick reach each participant as one socket record
+//!   ([`message::Kind::FrameBatch`]) when the host next waits, instead of one record per
+//!   frame — one `send(2)`/`recv(2)` pair per tick, same order, stamps and filters.
+//! * **Waiting**: a participant that waits first spins for a short window
+//!   (`HIL_VBUS_SPIN_US`, default 200 us) of non-blocking polls with a `sched_yield`
+//!   between them — quick to answer on an idle machine, polite on a loaded one — then
+//!   blocks.
 //!
 //! The broker can be embedded ([`Host`], driven by the thread that owns it — the harness
 //! hosts the bus itself and so reaches the controller in one socket hop — or

@@ -7,5 +7,6 @@ mod faults;
 mod log;
 mod protocol;
 mod socketcan;
+mod socketcand;
 mod vcan;
 mod virtual_bus;

@@ -367,3 +367,149 @@ fn socket_directory_is_private_to_the_user() {
     // SAFETY: geteuid cannot fail.
     assert_eq!(meta.uid(), unsafe { libc::geteuid() });
 }
+
+/// Virtual-time traffic of a lockstep-like host: per tick, ten frames from the host
+/// (one filtered out for the client) and an answer from the client. Returns what the
+/// client and the host received, with timestamps.
+fn lockstep_traffic(batch_sends: bool) -> (Vec<(u32, Vec<u8>, u64)>, Vec<(u32, u64, bool)>) {
+    let name = fresh_name("batch");
+    let mut host = Host::bind(
+        &name,
+        HostConfig {
+            virtual_time: true,
+            batch_sends,
+            ..HostConfig::default()
+        },
+    )
+    .unwrap();
+    host.set_recv_own(true).unwrap();
+    let mut c = Client::connect(&name).unwrap();
+    assert!(host.wait_for_participants(1, Duration::from_secs(5)));
+    // Everything but 0x0FF. Setting filters waits for the broker: serve meanwhile.
+    std::thread::scope(|s| {
+        let t = s.spawn(|| c.set_filters(&[CanFilter::new_inverted(0x0FF, 0x7FF)]));
+        while !t.is_finished() {
+            host.service(Some(Instant::now() + Duration::from_millis(1)))
+                .unwrap();
+        }
+        t.join().unwrap().unwrap();
+    });
+    let (mut at_client, mut at_host) = (Vec::new(), Vec::new());
+    for tick in 0..40u64 {
+        host.set_virtual_time(tick * 2_000_000);
+        for i in 0..10u32 {
+            let id = if i == 4 { 0x0FF } else { 0x010 + i };
+            let f = if i == 9 {
+                frame::build(id, &[tick as u8; 48], true, 1).unwrap()
+            } else {
+                data_frame(id, &[tick as u8, i as u8])
+            };
+            host.send(&f).unwrap();
+        }
+        // The host waits for the answer (and so hands its batch over) while the client
+        // reads the tick's frames and answers.
+        let client = std::thread::scope(|s| {
+            let t = s.spawn(|| {
+                let mut got = Vec::new();
+                while got.len() < 9 {
+                    let rx = c.recv_timeout(Duration::from_secs(5)).unwrap().unwrap();
+                    got.push((rx.id(), frame::payload(&rx.frame).to_vec(), rx.timestamp.0));
+                }
+                c.send(&data_frame(0x020, &[tick as u8])).unwrap();
+                got
+            });
+            loop {
+                let rx = host.recv_timeout(Duration::from_secs(5)).unwrap().unwrap();
+                at_host.push((rx.id(), rx.timestamp.0, rx.own));
+                if !rx.own {
+                    break;
+                }
+            }
+            t.join().unwrap()
+        });
+        at_client.extend(client);
+    }
+    (at_client, at_host)
+}
+
+#[test]
+fn batched_sends_keep_order_stamps_filters_and_echoes() {
+    let plain = lockstep_traffic(false);
+    let batched = lockstep_traffic(true);
+    assert_eq!(
+        plain.0.len(),
+        40 * 9,
+        "the filtered id never reaches the client"
+    );
+    assert!(plain.0.iter().all(|(id, _, _)| *id != 0x0FF));
+    assert_eq!(plain.1.len(), 40 * 11, "ten echoes and the answer per tick");
+    assert_eq!(
+        batched, plain,
+        "batching changes when frames leave, nothing else"
+    );
+}
+
+#[test]
+fn batched_sends_reach_a_participant_as_one_record_after_the_host_waits() {
+    let name = fresh_name("batchrec");
+    let mut host = Host::bind(
+        &name,
+        HostConfig {
+            virtual_time: true,
+            batch_sends: true,
+            ..HostConfig::default()
+        },
+    )
+    .unwrap();
+    let raw = socket2::Socket::new(socket2::Domain::UNIX, socket2::Type::SEQPACKET, None).unwrap();
+    raw.connect(&socket2::SockAddr::unix(socket_path(&name).unwrap()).unwrap())
+        .unwrap();
+    raw.set_nonblocking(true).unwrap();
+    assert!(host.wait_for_participants(1, Duration::from_secs(5)));
+    let mut buf = vec![0u8; message::MAX_MESSAGE + 1];
+    let mut read = || {
+        // SAFETY: valid buffer of buf.len() bytes.
+        let r = unsafe {
+            libc::recv(
+                raw.as_raw_fd(),
+                buf.as_mut_ptr().cast(),
+                buf.len(),
+                libc::MSG_DONTWAIT,
+            )
+        };
+        (r > 0).then(|| message::decode(&buf[..r as usize]).unwrap())
+    };
+    let batches = |read: &mut dyn FnMut() -> Option<message::Message>| {
+        let mut seen = Vec::new();
+        while let Some(m) = read() {
+            match m {
+                message::Message::FrameBatch(fs) => {
+                    assert!(fs.iter().all(|f| !f.own));
+                    seen.push(fs.len());
+                }
+                m => panic!("expected a frame batch, got {m:?}"),
+            }
+        }
+        seen
+    };
+    let mut sent = 0u8;
+    let mut send = |host: &mut Host, n: usize| {
+        for _ in 0..n {
+            host.send(&data_frame(0x100, &[sent])).unwrap();
+            sent += 1;
+        }
+    };
+    send(&mut host, 3);
+    assert_eq!(
+        batches(&mut read),
+        [0usize; 0],
+        "nothing leaves before the host waits"
+    );
+    host.flush_sends();
+    assert_eq!(batches(&mut read), [3], "one record at the flush");
+    // A full batch leaves without waiting; the rest at the host's next wait.
+    send(&mut host, message::MAX_BATCH_FRAMES + 2);
+    assert_eq!(batches(&mut read), [message::MAX_BATCH_FRAMES]);
+    assert!(host.try_recv().unwrap().is_none());
+    assert_eq!(batches(&mut read), [2]);
+}

@@ -31,8 +31,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow};
 use bench_can::CanBus;
 use bench_can::protocol::{
-    AliveMonitor, BenchMessage, CtrlState, Cylinder, DecodedFrame, Encoder, HeartbeatMsg, Protocol,
-    ReferenceAssembler, ValveCmdMsg,
+    AliveMonitor, BenchMessage, CtrlState, Cylinder, DecodedFrame, Encoder, HeartbeatMsg,
+    PlantMode, Protocol, ReferenceAssembler, ValveCmdMsg,
 };
 use clap::Parser;
 use controllers::{Algorithm, Controller, Gains, Measurement, Reference};
@@ -323,6 +323,12 @@ fn run(args: &Args, stop: &AtomicBool) -> Result<()> {
             BenchMessage::Sync(s) => lp
                 .on_sync(s.tick, s.period, args.fault_limit)
                 .map_err(|e| e.context(Invalid))?,
+            // The bench ends the test run: nothing more to control (the harness would
+            // otherwise wait for us, then stop us).
+            BenchMessage::PlantStatus(s) if s.mode == PlantMode::Finished => {
+                eprintln!("bench-controller: the bench reports the run finished; stopping");
+                break;
+            }
             _ => lp.on_frame(decoded),
         }
         if let Some((tick, period)) = lp.tick

@@ -126,6 +126,12 @@ fn set_gain_by_name() {
     assert_eq!(p.smbc.k1, 300.0);
     assert_eq!(g.set("kp", 1.0).unwrap_err().field(), Some("kp"));
     assert!(g.set("k2", f64::NAN).is_err());
+    assert_eq!(g.get("k1").unwrap(), 300.0);
+    assert_eq!(g.get("k2").unwrap(), 158.0);
+    assert_eq!(g.get("kp").unwrap_err().field(), Some("kp"));
+    let pid = Algorithm::Pid.paper_gains();
+    assert_eq!(pid.get("kd").unwrap(), 10.0);
+    assert!(pid.get("k1").is_err());
 }
 
 #[test]

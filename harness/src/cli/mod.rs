@@ -7,10 +7,14 @@
 //! `harness` library; these modules only parse, dispatch and print.
 
 mod bus;
+mod campaign;
 mod check;
 mod exit;
+mod identify;
+mod paper;
 mod run;
 mod signals;
+mod tune;
 
 use std::process::ExitCode;
 
@@ -44,16 +48,34 @@ enum Command {
     /// Run a scenario against a controller (lockstep) and report the verdict.
     #[command(after_help = EXIT_CODES)]
     Run(run::Args),
+    /// Run a campaign (fault matrix, sweep, Monte Carlo) in parallel, resumable, sharded;
+    /// `merge` joins shards. Exit: 0 pass, 1 campaign criteria failed, 2 invalid input,
+    /// 4 a run could not be carried out, 130 interrupted.
+    Campaign(campaign::Args),
     /// Validate a scenario (.toml) or a DBC (.dbc) without running it.
     #[command(after_help = EXIT_CODES)]
     Check(check::Args),
+    /// Identify the plant (or a recorded signals file): fit the paper's G1 and G2 and
+    /// print them beside the paper's.
+    #[command(after_help = EXIT_CODES)]
+    Identify(identify::Args),
+    /// Tune a controller's gains by the paper's PSO, one lockstep run per particle.
+    #[command(after_help = EXIT_CODES)]
+    Tune(tune::Args),
+    /// Reproduce the paper's comparison: PID, PSO-SMBC, PSO-NNDO-SMBC on its four cases.
+    #[command(after_help = EXIT_CODES)]
+    Paper(paper::Args),
 }
 
 fn run(cli: Cli) -> CliResult {
     match cli.command {
         Command::Bus(cmd) => bus::run(cmd),
         Command::Run(a) => run::run(a),
+        Command::Campaign(a) => campaign::run(a),
         Command::Check(a) => check::run(a),
+        Command::Identify(a) => identify::run(a),
+        Command::Tune(a) => tune::run(a),
+        Command::Paper(a) => paper::run(a),
     }
 }
 

@@ -1,10 +1,12 @@
-//! `hil run SCENARIO`: check, run in lockstep, report, exit with the verdict.
+//! `hil run SCENARIO`: check, run (lockstep or real time, any bus), report, exit with the
+//! verdict.
 
 use std::path::PathBuf;
 
+use harness::realtime::{self, RealtimeOptions};
 use harness::report;
 use harness::runner::{self, RunError, RunOptions};
-use harness::scenario::{Overrides, Scenario};
+use harness::scenario::{Mode, Overrides, Scenario};
 use plant_models::Registry;
 
 use super::signals::Stop;
@@ -19,7 +21,9 @@ pub struct Args {
     /// replaced by the bus string).
     #[arg(long, value_name = "CMD")]
     pub controller: Option<String>,
-    /// Bus instead of the scenario's: `virtual:` (fresh private bus) or `virtual:NAME`.
+    /// Bus instead of the scenario's: `virtual:` (fresh private bus), `virtual:NAME`
+    /// (hosted by this run under that name), or `socketcan:IFACE` (a kernel interface the
+    /// run and the controller join, e.g. vcan0).
     #[arg(long, value_name = "BUS")]
     pub bus: Option<String>,
     /// Run directory (default runs/<scenario>-<UTC timestamp>).
@@ -31,10 +35,72 @@ pub struct Args {
     /// Simulated duration instead of the scenario's, s.
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
-    /// Mode instead of the scenario's: `lockstep` or `realtime` (real time is not
-    /// implemented yet and is refused as invalid input).
+    /// Mode instead of the scenario's: `lockstep` (virtual time, waits for the
+    /// controller) or `realtime` (wall-clock deadlines; see docs/realtime.md).
     #[arg(long, value_name = "MODE")]
     pub mode: Option<String>,
+    /// Real time: spin this long before each deadline instead of sleeping, µs.
+    #[arg(long, value_name = "US", default_value_t = realtime::DEFAULT_SPIN.as_micros() as u64)]
+    pub spin_us: u64,
+    /// Real time: SCHED_FIFO priority of the harness (1-99), or `none` (normal scheduler).
+    #[arg(long, value_name = "N|none", default_value = "80", value_parser = priority)]
+    pub rt_priority: Opt<i32>,
+    /// Real time: CPU to pin the harness to, or `none` [default: the last CPU it may use].
+    #[arg(long, value_name = "N|none", value_parser = cpu)]
+    pub cpu: Option<Opt<usize>>,
+    /// Real time: CPU to pin the controller to, or `none` [default: the CPU before the
+    /// harness's; none on a one-CPU machine].
+    #[arg(long, value_name = "N|none", value_parser = cpu)]
+    pub controller_cpu: Option<Opt<usize>>,
+    /// Real time: do not lock memory (mlockall).
+    #[arg(long)]
+    pub no_mlock: bool,
+}
+
+/// A value or `none`.
+#[derive(Debug, Clone, Copy)]
+pub struct Opt<T>(Option<T>);
+
+fn none_or<T: std::str::FromStr>(s: &str) -> Result<Opt<T>, String> {
+    if s == "none" {
+        return Ok(Opt(None));
+    }
+    s.parse()
+        .map(|v| Opt(Some(v)))
+        .map_err(|_| format!("`{s}`: expected a number or `none`"))
+}
+
+fn priority(s: &str) -> Result<Opt<i32>, String> {
+    let p = none_or::<i32>(s)?;
+    match p.0 {
+        Some(v) if !(1..=99).contains(&v) => Err(format!(
+            "`{s}`: SCHED_FIFO priorities are 1 to 99 (or `none`)"
+        )),
+        _ => Ok(p),
+    }
+}
+
+fn cpu(s: &str) -> Result<Opt<usize>, String> {
+    none_or::<usize>(s)
+}
+
+impl Args {
+    /// The real-time options these flags ask for.
+    fn realtime(&self) -> RealtimeOptions {
+        let mut o = RealtimeOptions {
+            spin: std::time::Duration::from_micros(self.spin_us),
+            ..RealtimeOptions::default()
+        };
+        o.request.priority = self.rt_priority.0;
+        if let Some(c) = self.cpu {
+            o.request.cpu = c.0;
+        }
+        if let Some(c) = self.controller_cpu {
+            o.request.controller_cpu = c.0;
+        }
+        o.request.mlock = !self.no_mlock;
+        o
+    }
 }
 
 /// A progress bar on stderr that appears only when a run has taken more than a couple of
@@ -91,12 +157,9 @@ pub fn run(a: Args) -> CliResult {
     let stop = Stop::install().internal()?;
     let mut scenario = Scenario::load(&a.scenario).input()?;
     match a.mode.as_deref() {
-        None | Some("lockstep") => {}
-        Some("realtime") => {
-            return Err(Failure::input(
-                "--mode realtime: real-time mode is not implemented yet; use lockstep",
-            ));
-        }
+        None => {}
+        Some("lockstep") => scenario.file.mode = Mode::Lockstep,
+        Some("realtime") => scenario.file.mode = Mode::Realtime,
         Some(other) => {
             return Err(Failure::input(format!(
                 "--mode {other}: unknown mode; valid: lockstep, realtime"
@@ -119,20 +182,23 @@ pub fn run(a: Args) -> CliResult {
         .prepare(&Registry::with_builtins(), &out, a.controller.is_some())
         .input()?;
     eprintln!(
-        "hil: running {} ({} ticks of {} s) into {}",
+        "hil: running {} ({} ticks of {} s, {} on {}) into {}",
         prepared.scenario.file.name,
         prepared.scenario.ticks(),
         prepared.scenario.file.period,
+        prepared.scenario.file.mode.as_str(),
+        prepared.scenario.file.bus,
         out.display()
     );
     let progress = Progress::new();
     let on_tick = |done: u64, total: u64| progress.tick(done, total);
-    let result = runner::run(
+    let result = runner::run_with(
         prepared,
         &RunOptions {
             stop: Some(stop.flag()),
             progress: Some(&on_tick),
         },
+        &a.realtime(),
     );
     progress.finish();
     let report = match result {
@@ -143,10 +209,20 @@ pub fn run(a: Args) -> CliResult {
                 error: e.into(),
             });
         }
+        // The bus named cannot be opened (no such interface, no CAN in the kernel, a
+        // virtual bus name in use): the input names something that is not there, like a
+        // controller program that does not exist. Nothing was started.
+        Err(e @ RunError::Bus(_)) => return Err(e).input(),
         Err(e) => return Err(e).internal(),
     };
     report::write(&report, &out).internal()?;
     print!("{}", report::summary(&report));
+    if let Some(rt) = &report.realtime {
+        print!(
+            "{}",
+            rt.summary(report.can.deadline_misses, &report.can.latency_us)
+        );
+    }
     match report.verdict.exit_code() {
         0 => Ok(()),
         code => Err(Failure {

@@ -136,6 +136,47 @@ impl Locator {
         Some(line_of(&self.text, start))
     }
 
+    /// Deserialises what is left of entry `i` into `T`; serde's complaint is reported at
+    /// the field it names.
+    fn deserialize<T: serde::de::DeserializeOwned>(
+        &self,
+        i: usize,
+        t: toml::Table,
+    ) -> Result<T, ConfigError> {
+        toml::Value::Table(t)
+            .try_into()
+            .map_err(|e: toml::de::Error| {
+                let m = e.message().to_string();
+                self.error(i, field_in_message(&m).as_deref(), m)
+            })
+    }
+
+    /// `kind` is not a fault of `layer`: the valid kinds, and a hint when it is one of
+    /// the other layer's.
+    fn unknown_kind(
+        &self,
+        i: usize,
+        kind: &str,
+        layer: &str,
+        valid: &[&str],
+        other_layer: &str,
+        other_kinds: &[&str],
+    ) -> ConfigError {
+        let hint = if other_kinds.contains(&kind) {
+            format!(" (a {other_layer} fault: layer = \"{other_layer}\")")
+        } else {
+            String::new()
+        };
+        self.error(
+            i,
+            Some("kind"),
+            format!(
+                "unknown {layer} fault kind `{kind}`{hint}; valid: {}",
+                valid.join(", ")
+            ),
+        )
+    }
+
     fn error(&self, i: usize, field: Option<&str>, message: impl Into<String>) -> ConfigError {
         ConfigError {
             file: self.file.clone(),
@@ -191,6 +232,7 @@ pub fn parse(path: &Path, entries: &[toml::Table]) -> Result<FaultSchedule, Conf
         file: path.display().to_string(),
         text: std::fs::read_to_string(path).unwrap_or_default(),
     };
+    let plant_kinds = PLANT_KINDS.map(|c| c.name());
     for (i, entry) in entries.iter().enumerate() {
         let mut t = entry.clone();
         let layer = match t.remove("layer") {
@@ -220,28 +262,16 @@ pub fn parse(path: &Path, entries: &[toml::Table]) -> Result<FaultSchedule, Conf
         match layer.as_str() {
             "bus" => {
                 if !BUS_KINDS.contains(&kind.as_str()) {
-                    let hint = if PLANT_KINDS.iter().any(|c| c.name() == kind) {
-                        " (a plant fault: layer = \"plant\")"
-                    } else {
-                        ""
-                    };
-                    return Err(loc.error(
+                    return Err(loc.unknown_kind(
                         i,
-                        Some("kind"),
-                        format!(
-                            "unknown bus fault kind `{kind}`{hint}; valid: {}",
-                            BUS_KINDS.join(", ")
-                        ),
+                        &kind,
+                        "bus",
+                        &BUS_KINDS,
+                        "plant",
+                        &plant_kinds,
                     ));
                 }
-                let spec: FaultSpec =
-                    toml::Value::Table(t)
-                        .try_into()
-                        .map_err(|e: toml::de::Error| {
-                            let m = e.message().to_string();
-                            let f = field_in_message(&m);
-                            loc.error(i, f.as_deref(), m)
-                        })?;
+                let spec: FaultSpec = loc.deserialize(i, t)?;
                 let fault = spec
                     .validate()
                     .map_err(|e| loc.error(i, spec_error_field(&e), e.to_string()))?;
@@ -249,19 +279,14 @@ pub fn parse(path: &Path, entries: &[toml::Table]) -> Result<FaultSchedule, Conf
                 out.bus_index.push(i);
             }
             "plant" => {
-                if !PLANT_KINDS.iter().any(|c| c.name() == kind) {
-                    let hint = if BUS_KINDS.contains(&kind.as_str()) {
-                        " (a bus fault: layer = \"bus\")"
-                    } else {
-                        ""
-                    };
-                    return Err(loc.error(
+                if !plant_kinds.contains(&kind.as_str()) {
+                    return Err(loc.unknown_kind(
                         i,
-                        Some("kind"),
-                        format!(
-                            "unknown plant fault kind `{kind}`{hint}; valid: {}",
-                            PLANT_KINDS.map(|c| c.name()).join(", ")
-                        ),
+                        &kind,
+                        "plant",
+                        &plant_kinds,
+                        "bus",
+                        &BUS_KINDS,
                     ));
                 }
                 let target = match t.remove("target") {
@@ -309,14 +334,7 @@ pub fn parse(path: &Path, entries: &[toml::Table]) -> Result<FaultSchedule, Conf
                     let err = FaultSpecError::Window { start_s, end_s: e };
                     return Err(loc.error(i, Some("end_s"), err.to_string()));
                 }
-                let kind: FaultKind =
-                    toml::Value::Table(t)
-                        .try_into()
-                        .map_err(|e: toml::de::Error| {
-                            let m = e.message().to_string();
-                            let f = field_in_message(&m);
-                            loc.error(i, f.as_deref(), m)
-                        })?;
+                let kind: FaultKind = loc.deserialize(i, t)?;
                 kind.validate().map_err(|e| {
                     let field = match &e {
                         plant_models::FaultError::InvalidValue { field, .. } => Some(*field),

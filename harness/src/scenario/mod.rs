@@ -8,8 +8,8 @@
 //! Checking happens in two stages, both before anything is spawned:
 //!
 //! 1. [`Scenario::load`]: syntax, types, unknown and missing fields, values (period > 0,
-//!    duration > 0, timeouts > 0, finite reference parameters), the mode (`realtime` is
-//!    accepted by the schema and refused as not yet implemented), the fault schedule
+//!    duration > 0, timeouts > 0, finite reference parameters), the mode (`lockstep`
+//!    or `realtime`), the fault schedule
 //!    (`[[faults]]`: layer, kind, each kind's fields, windows; see [`faults`]).
 //! 2. [`Scenario::prepare`]: the things that need the world — the plant is built from the
 //!    registry with its parameter file, the wiring is checked (every referenced cylinder
@@ -36,7 +36,7 @@ use plant_models::config::{FieldError, Validator};
 use plant_models::{ConfigError, ParamDoc, Plant, Registry, RegistryError};
 
 pub use faults::{FaultSchedule, PlantFault};
-pub use signal::{Disturbance, Reference, Sample, StepPoint};
+pub use signal::{CsvError, CsvTrajectory, Disturbance, Reference, Sample, StepPoint};
 
 /// Why a scenario cannot run. Every variant is the user's input (exit 2).
 #[derive(Debug, thiserror::Error)]
@@ -60,6 +60,9 @@ pub enum ScenarioError {
         /// What is wrong.
         message: String,
     },
+    /// The file of a `csv` reference: `FILE:LINE: MESSAGE (the file of FIELD)`.
+    #[error(transparent)]
+    Csv(#[from] signal::CsvError),
     /// The output directory cannot be created or written.
     #[error("output directory {}: cannot be written: {message}", path.display())]
     OutputDir {
@@ -76,7 +79,7 @@ pub enum ScenarioError {
 pub enum Mode {
     /// Virtual time: each tick waits for the controller; reproducible, faster than real time.
     Lockstep,
-    /// Wall-clock pacing (not yet implemented: refused at load).
+    /// Wall-clock pacing: absolute deadlines, the controller must keep up (`docs/realtime.md`).
     Realtime,
 }
 
@@ -166,6 +169,39 @@ pub struct CylinderCriteria {
     pub overshoot_percent: Option<f64>,
     /// Limit on the 2 % settling time of a step, s after the step.
     pub settling_time_s: Option<f64>,
+    /// Limit on the 10-90 % rise time of a step, s.
+    pub rise_time_s: Option<f64>,
+    /// Limit on the overshoot of a step, mm (the paper's maximum step error).
+    pub overshoot_mm: Option<f64>,
+    /// Limit on the steady-state error of a step, mm.
+    pub steady_state_error_mm: Option<f64>,
+    /// Limit on the total variation of the valve command, V (control-input smoothness).
+    pub command_total_variation_v: Option<f64>,
+    /// Limit on the total variation of the valve command per second, V/s.
+    pub command_total_variation_v_per_s: Option<f64>,
+}
+
+impl CylinderCriteria {
+    /// Every limit by its field name (also the metric's name in `report.json` and the
+    /// criterion's, `<cylinder>.<field>`), in the order criteria are reported.
+    pub fn limits(&self) -> [(&'static str, Option<f64>); 11] {
+        [
+            ("max_abs_error_mm", self.max_abs_error_mm),
+            ("mean_abs_error_mm", self.mean_abs_error_mm),
+            ("std_error_mm", self.std_error_mm),
+            ("rmse_mm", self.rmse_mm),
+            ("overshoot_percent", self.overshoot_percent),
+            ("overshoot_mm", self.overshoot_mm),
+            ("rise_time_s", self.rise_time_s),
+            ("settling_time_s", self.settling_time_s),
+            ("steady_state_error_mm", self.steady_state_error_mm),
+            ("command_total_variation_v", self.command_total_variation_v),
+            (
+                "command_total_variation_v_per_s",
+                self.command_total_variation_v_per_s,
+            ),
+        ]
+    }
 }
 
 /// `[criteria.can]`: limits on the bus and the controller's timing.
@@ -178,6 +214,27 @@ pub struct CanCriteria {
     pub bad_frames: Option<u64>,
     /// Most alive-counter gaps in the controller's frames allowed.
     pub alive_gaps: Option<u64>,
+    /// Limit on the 99th percentile of the controller latency (`Sync` sent to
+    /// `Valve_Cmd` received, wall clock), µs.
+    pub latency_p99_us: Option<f64>,
+    /// Most frames lost allowed (alive-counter losses plus frames the bus dropped).
+    pub frames_lost: Option<u64>,
+    /// Most CRC errors in the controller's frames allowed.
+    pub crc_errors: Option<u64>,
+    /// Limit on the bus load, %.
+    pub bus_load_percent: Option<f64>,
+    /// `true`: the plant must never enter its safe state (watchdog trip or E-stop).
+    pub no_safe_state_trip: Option<bool>,
+}
+
+impl CanCriteria {
+    /// The limits that are real numbers, by field name (checked to be finite and >= 0).
+    pub fn float_limits(&self) -> [(&'static str, Option<f64>); 2] {
+        [
+            ("latency_p99_us", self.latency_p99_us),
+            ("bus_load_percent", self.bus_load_percent),
+        ]
+    }
 }
 
 /// The scenario file as written.
@@ -191,7 +248,8 @@ pub struct ScenarioFile {
     pub description: Option<String>,
     /// `[plant]`.
     pub plant: PlantSection,
-    /// Bus string: `virtual:` (a fresh private bus per run) or `virtual:NAME`.
+    /// Bus string: `virtual:` (a fresh private bus per run), `virtual:NAME` or
+    /// `socketcan:IFACE`.
     #[serde(default = "default_bus")]
     pub bus: String,
     /// `lockstep` (default) or `realtime`.
@@ -318,11 +376,24 @@ impl std::fmt::Debug for Prepared {
 impl Scenario {
     /// Reads, parses and checks a scenario file (stage 1).
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
-        let doc = ParamDoc::from_file(path).map_err(|mut e| {
-            e.message = e.message.replace("parameter file", "scenario file");
-            e
-        })?;
-        let file: ScenarioFile = doc.deserialize().map_err(missing_field_path)?;
+        Self::load_with::<&str>(path, &[])
+    }
+
+    /// [`Scenario::load`] with `path.to.field = value` assignments (TOML, as in
+    /// `plant.overrides`) merged onto the file's TOML before any check, so every check of
+    /// stage 1 applies to the result; an error a value introduces names the assignment
+    /// (``override `duration = -1`: duration: ...``). Campaigns build their runs this way.
+    pub fn load_with<S: AsRef<str>>(
+        path: &Path,
+        assignments: &[S],
+    ) -> Result<Scenario, ScenarioError> {
+        let doc = ParamDoc::from_file(path)
+            .map_err(|mut e| {
+                e.message = e.message.replace("parameter file", "scenario file");
+                e
+            })?
+            .with_overrides(assignments)?;
+        let mut file: ScenarioFile = doc.deserialize().map_err(missing_field_path)?;
         let mut v = Validator::new();
         if file.name.trim().is_empty()
             || file.name.contains('/')
@@ -336,12 +407,6 @@ impl Scenario {
             v.fail(
                 "period",
                 "must be at most 1.048575 s (the Sync frame's range)",
-            );
-        }
-        if file.mode == Mode::Realtime {
-            v.fail(
-                "mode",
-                "`realtime` is not yet implemented; this build runs `lockstep` only",
             );
         }
         v.section("controller", |v| {
@@ -374,10 +439,27 @@ impl Scenario {
                         format!("no [reference.{name}]: a disturbance needs a controlled cylinder"),
                     );
                 }
-                v.section(name, |v| d.validate(v));
+                v.section(name, |v| {
+                    d.validate(v);
+                    let nyquist = 0.5 / file.period;
+                    if d.max_frequency_hz() > nyquist {
+                        v.fail(
+                            "high_hz",
+                            format!(
+                                "{} Hz is above the Nyquist frequency of the control period, {nyquist} Hz",
+                                d.max_frequency_hz()
+                            ),
+                        );
+                    }
+                });
             }
         });
         v.finish().map_err(|e| doc.field_error(e))?;
+        // Files a reference reads (`kind = "csv"`), relative to the scenario file.
+        let dir = scenario_dir(path);
+        for (name, r) in file.reference.iter_mut() {
+            r.load_files(&dir, &format!("reference.{name}"))?;
+        }
 
         let mut cylinder_criteria = BTreeMap::new();
         let mut can_criteria = CanCriteria::default();
@@ -389,10 +471,23 @@ impl Scenario {
                     message: m,
                 })
             };
+            // A limit is a bound the value must not exceed: finite, >= 0.
+            let check_limits = |limits: &[(&str, Option<f64>)]| {
+                for (field, limit) in limits {
+                    if let Some(l) = limit.filter(|l| !(l.is_finite() && *l >= 0.0)) {
+                        return Err(doc.field_error(FieldError {
+                            field: format!("criteria.{key}.{field}"),
+                            message: format!("must be a finite limit >= 0, got {l}"),
+                        }));
+                    }
+                }
+                Ok(())
+            };
             if key == "can" {
                 can_criteria = value
                     .try_into()
                     .map_err(|e: toml::de::Error| fail(e.message().to_string()))?;
+                check_limits(&can_criteria.float_limits())?;
             } else {
                 if !file.reference.contains_key(key) {
                     return Err(fail(format!(
@@ -403,6 +498,7 @@ impl Scenario {
                 let c: CylinderCriteria = value
                     .try_into()
                     .map_err(|e: toml::de::Error| fail(e.message().to_string()))?;
+                check_limits(&c.limits())?;
                 cylinder_criteria.insert(key.clone(), c);
             }
         }
@@ -419,10 +515,7 @@ impl Scenario {
 
     /// The scenario file's directory (relative paths inside it are relative to this).
     pub fn dir(&self) -> PathBuf {
-        match self.path.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-            _ => PathBuf::from("."),
-        }
+        scenario_dir(&self.path)
     }
 
     fn field(&self, field: &str, message: impl Into<String>) -> ScenarioError {
@@ -469,16 +562,10 @@ impl Scenario {
         ((self.file.duration / self.file.period).round() as u64).max(1)
     }
 
-    /// Stage 2: builds the plant, checks wiring, stroke, controller and output directory.
-    /// `controller_from_flag` says the command came from `--controller` (errors then name
-    /// the flag, not the file).
-    pub fn prepare(
-        self,
-        registry: &Registry,
-        out_dir: &Path,
-        controller_from_flag: bool,
-    ) -> Result<Prepared, ScenarioError> {
-        let file_name = self.path.display().to_string();
+    /// Builds the scenario's plant from the registry (name, parameter file, overrides),
+    /// reset and seeded with the scenario's seed. Part of [`Scenario::prepare`]; also what
+    /// `hil identify` excites.
+    pub fn build_plant(&self, registry: &Registry) -> Result<Box<dyn Plant>, ScenarioError> {
         let params = self.file.plant.params.as_ref().map(|p| self.dir().join(p));
         if let Some(p) = params.as_ref().filter(|p| !p.is_file()) {
             return Err(self.field(
@@ -493,11 +580,23 @@ impl Scenario {
                 &self.file.plant.overrides,
             )
             .map_err(|source| ScenarioError::Plant {
-                file: file_name.clone(),
+                file: self.path.display().to_string(),
                 source,
             })?;
         plant.reseed(self.file.seed);
+        Ok(plant)
+    }
 
+    /// Stage 2: builds the plant, checks wiring, stroke, controller and output directory.
+    /// `controller_from_flag` says the command came from `--controller` (errors then name
+    /// the flag, not the file).
+    pub fn prepare(
+        self,
+        registry: &Registry,
+        out_dir: &Path,
+        controller_from_flag: bool,
+    ) -> Result<Prepared, ScenarioError> {
+        let plant = self.build_plant(registry)?;
         let cylinders = self.wire(plant.as_ref())?;
         faults::check_targets(&self.path, &self.faults, plant.as_ref())?;
         self.check_bus()?;
@@ -545,19 +644,18 @@ impl Scenario {
 
     fn check_bus(&self) -> Result<(), ScenarioError> {
         let bus = &self.file.bus;
-        let ok = bus == "virtual:"
-            || bench_can::BusSpec::parse(bus).is_ok_and(|_| bus.starts_with("virtual:"));
-        if ok {
-            Ok(())
-        } else {
-            Err(self.field(
+        if bus == "virtual:" {
+            return Ok(());
+        }
+        bench_can::BusSpec::parse(bus).map(|_| ()).map_err(|e| {
+            self.field(
                 "bus",
                 format!(
-                    "`{bus}`: lockstep runs host their own virtual bus: use `virtual:` (a fresh \
-                     private bus) or `virtual:NAME`"
+                    "{e}; use `virtual:` (a fresh private bus), `virtual:NAME` or \
+                     `socketcan:IFACE`"
                 ),
-            ))
-        }
+            )
+        })
     }
 
     fn wire(&self, plant: &dyn Plant) -> Result<Vec<CylinderWiring>, ScenarioError> {
@@ -594,7 +692,13 @@ impl Scenario {
                     ),
                 ));
             };
-            let disturbance = self.file.disturbance.get(name).cloned();
+            // Random parts drawn from the seed, one stream per cylinder.
+            let disturbance = self
+                .file
+                .disturbance
+                .get(name)
+                .cloned()
+                .map(|d| d.seeded(self.file.seed, cylinder.index() as u64));
             let external_force = input("external_force");
             if disturbance.is_some() && external_force.is_none() {
                 return Err(self.field(
@@ -639,6 +743,14 @@ impl Scenario {
         }
         out.sort_by_key(|c| c.cylinder);
         Ok(out)
+    }
+}
+
+/// The directory of the scenario file `path` (`.` for a bare file name).
+fn scenario_dir(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
     }
 }
 

@@ -29,8 +29,8 @@ const BAD: &[(&str, &str)] = &[
         "unknown_reference_field.toml:10: reference.bucket: unknown field `amplitude`",
     ),
     (
-        "realtime_mode.toml",
-        "realtime_mode.toml:2: mode: `realtime` is not yet implemented",
+        "socketcan_without_interface.toml",
+        "socketcan_without_interface.toml:2: bus: bus 'socketcan:': missing interface name",
     ),
     (
         "controller_not_found.toml",

@@ -1,8 +1,17 @@
 //! End-to-end tests of the `hil` binary: one test binary, one module per area.
 
 mod bus;
+mod campaign;
 mod check;
 mod common;
 mod decode;
+mod estop;
 mod faults;
+mod identify;
+mod interop;
+mod paper;
+mod realtime;
+mod report_md;
 mod run;
+mod socketcand;
+mod tune;

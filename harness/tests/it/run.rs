@@ -67,7 +67,7 @@ fn bucket_step_passes_with_every_output_file() {
     }
     let r = report(&out);
     assert_eq!(r["verdict"], "pass");
-    assert_eq!(r["schema_version"], "1.0");
+    assert_eq!(r["schema_version"], "1.1");
     assert_eq!(r["mode"], "lockstep");
     assert_eq!(f(&r["sim_time_s"]), 2.0);
     let b = &r["cylinders"]["bucket"];
@@ -365,7 +365,7 @@ fn the_shipped_bucket_step_passes_with_the_reference_controller() {
 }
 
 #[test]
-fn an_unknown_or_unimplemented_mode_is_invalid_input() {
+fn an_unknown_mode_is_invalid_input() {
     let sc = workspace().join("fixtures/scenarios/bucket_step.toml");
     let d = run_for(&["run", sc.to_str().unwrap(), "--mode", "fast"], T);
     assert_eq!(d.code, Some(2), "{}", d.stderr);
@@ -375,7 +375,4 @@ fn an_unknown_or_unimplemented_mode_is_invalid_input() {
         "{}",
         d.stderr
     );
-    let d = run_for(&["run", sc.to_str().unwrap(), "--mode", "realtime"], T);
-    assert_eq!(d.code, Some(2), "{}", d.stderr);
-    assert!(d.stderr.contains("not implemented yet"), "{}", d.stderr);
 }

@@ -20,11 +20,13 @@
 //! * The root link is fixed to the world. Only revolute, continuous and fixed joints are
 //!   supported (an excavator needs no more; prismatic joints would be a small addition).
 //! * No colliders are given to rapier: contacts between links are not part of the
-//!   dynamics. Collision events and soil forces are a separate query on the URDF's
-//!   collision geometry (parry3d), added as forces the same way the cylinders add theirs.
+//!   dynamics. The URDF's collision geometry becomes parry3d shapes on the bodies
+//!   ([`CollisionShape`]); the excavator queries them against each other and the ground for
+//!   collision *events* (no contact forces), and its soil force is applied like the
+//!   cylinders' forces.
 
 pub mod model;
 pub mod world;
 
-pub use model::{BodySpec, Frame, JointSpec, MultibodyModel, UrdfSource};
+pub use model::{BodySpec, CollisionShape, Frame, JointSpec, MultibodyModel, UrdfSource};
 pub use world::{MultibodyWorld, WorldOptions};

@@ -7,9 +7,10 @@
 //! the (fixed) base. What remains is one body per movable joint plus the root.
 
 use std::collections::{BTreeMap, BTreeSet};
+use std::f64::consts::FRAC_PI_2;
 
 use rapier3d_f64::math::{Matrix, Pose, Rotation, Vector};
-use rapier3d_f64::prelude::MassProperties;
+use rapier3d_f64::prelude::{MassProperties, SharedShape};
 
 use crate::config::ConfigError;
 
@@ -114,6 +115,30 @@ pub struct Frame {
     pub pose: Pose,
 }
 
+/// One URDF `<collision>` element as a parry3d shape on a body.
+#[derive(Clone)]
+pub struct CollisionShape {
+    /// The URDF link it belongs to.
+    pub link: String,
+    /// The body the link is merged into.
+    pub body: usize,
+    /// Shape frame in the body frame (the URDF collision origin; a cylinder is turned so
+    /// that its URDF z axis becomes parry's y axis).
+    pub pose: Pose,
+    /// The shape (box, cylinder, sphere or capsule).
+    pub shape: SharedShape,
+}
+
+impl std::fmt::Debug for CollisionShape {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CollisionShape")
+            .field("link", &self.link)
+            .field("body", &self.body)
+            .field("shape", &self.shape.shape_type())
+            .finish_non_exhaustive()
+    }
+}
+
 /// The validated tree. Bodies are in depth-first order from the root (index 0); every
 /// joint's parent comes before its child.
 #[derive(Debug, Clone)]
@@ -128,6 +153,8 @@ pub struct MultibodyModel {
     pub frames: BTreeMap<String, Frame>,
     /// The joint that moves each body (`None` for the root).
     pub body_joint: Vec<Option<usize>>,
+    /// Every link's collision geometry, in URDF order per link.
+    pub collisions: Vec<CollisionShape>,
     /// The source, for error messages.
     pub source: UrdfSource,
 }
@@ -276,6 +303,7 @@ impl MultibodyModel {
             joints: Vec::new(),
             frames: BTreeMap::new(),
             body_joint: Vec::new(),
+            collisions: Vec::new(),
             source: source.clone(),
         };
         model.add_body(root, None);
@@ -380,6 +408,66 @@ impl MultibodyModel {
                 .transform_by(&(frame.pose * io));
             let b = &mut model.bodies[frame.body];
             b.mass += local;
+        }
+        // collision geometry
+        for l in &robot.links {
+            let frame = model.frames[l.name.as_str()];
+            for c in &l.collision {
+                let bad = |m: String| source.error("link", &l.name, "collision.geometry", m);
+                let positive = |what: &str, v: f64| {
+                    if v.is_finite() && v > 0.0 {
+                        Ok(v)
+                    } else {
+                        Err(bad(format!("{what} must be > 0, got {v}")))
+                    }
+                };
+                if !finite3(&c.origin.xyz.0) || !finite3(&c.origin.rpy.0) {
+                    return Err(source.error(
+                        "link",
+                        &l.name,
+                        "collision.origin",
+                        "must be finite",
+                    ));
+                }
+                let mut pose = frame.pose * pose_of(&c.origin);
+                let shape = match &c.geometry {
+                    urdf_rs::Geometry::Box { size } => {
+                        let [a, b, h] = size.0;
+                        SharedShape::cuboid(
+                            positive("box size x", a)? / 2.0,
+                            positive("box size y", b)? / 2.0,
+                            positive("box size z", h)? / 2.0,
+                        )
+                    }
+                    urdf_rs::Geometry::Sphere { radius } => {
+                        SharedShape::ball(positive("sphere radius", *radius)?)
+                    }
+                    urdf_rs::Geometry::Cylinder { radius, length } => {
+                        // URDF cylinders lie along z, parry's along y
+                        pose = pose * Pose::from_rotation(Rotation::from_rotation_x(FRAC_PI_2));
+                        SharedShape::cylinder(
+                            positive("cylinder length", *length)? / 2.0,
+                            positive("cylinder radius", *radius)?,
+                        )
+                    }
+                    urdf_rs::Geometry::Capsule { radius, length } => SharedShape::capsule_z(
+                        positive("capsule length", *length)? / 2.0,
+                        positive("capsule radius", *radius)?,
+                    ),
+                    urdf_rs::Geometry::Mesh { filename, .. } => {
+                        return Err(bad(format!(
+                            "mesh `{filename}` is not supported as collision geometry \
+                             (box, cylinder, sphere, capsule are)"
+                        )));
+                    }
+                };
+                model.collisions.push(CollisionShape {
+                    link: l.name.clone(),
+                    body: frame.body,
+                    pose,
+                    shape,
+                });
+            }
         }
         for (i, b) in model.bodies.iter().enumerate() {
             if let Some(j) = model.body_joint[i]

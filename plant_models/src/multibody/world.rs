@@ -38,6 +38,8 @@ pub struct MultibodyWorld {
     dof: Vec<usize>,
     joint_damping: f64,
     last_h: f64,
+    /// Whether rapier has stepped (and so factorised the mass matrix) since construction.
+    stepped: bool,
 }
 
 impl std::fmt::Debug for MultibodyWorld {
@@ -115,6 +117,7 @@ impl MultibodyWorld {
             dof: Vec::new(),
             joint_damping: opts.joint_damping,
             last_h: 1e-3,
+            stepped: false,
         };
         if let Some(&h) = w.joint_handles.first() {
             // The first forward kinematics settles the root type (fixed root: its six free
@@ -155,6 +158,7 @@ impl MultibodyWorld {
     pub fn step(&mut self, h: f64) {
         self.params.dt = h;
         self.last_h = h;
+        self.stepped = true;
         self.pipeline.step(
             self.gravity,
             &self.params,
@@ -236,6 +240,35 @@ impl MultibodyWorld {
             .expect("link")
             .joint
             .set_spring(ANG_X, k, rest);
+    }
+
+    /// `dir . (J_p M^-1 J_p^T) dir`, 1/kg: how much the velocity of the world point `point`
+    /// of the body moved by joint `j` changes along the unit `dir` per unit impulse along
+    /// `dir` (the inverse of the point's effective mass), from the (augmented) mass matrix
+    /// rapier factorised in its last step: it includes the implicit joint springs and
+    /// dampers of that step. `None` before the first step.
+    pub fn point_inverse_mass(&self, j: usize, point: Vector, dir: Vector) -> Option<f64> {
+        if !self.stepped {
+            return None;
+        }
+        let (mb, link) = self.multibody_joints.get(self.joint_handles[j])?;
+        let jac = mb.body_jacobian(link);
+        let r = point - self.bodies[mb.link(link)?.rigid_body_handle()].center_of_mass();
+        let rxd = r.cross(dir);
+        // column k of the point's Jacobian is J_v,k + J_w,k x r
+        let w = rapier3d_f64::na::DVector::from_iterator(
+            jac.ncols(),
+            jac.column_iter().map(|c| {
+                dir.x * c[0]
+                    + dir.y * c[1]
+                    + dir.z * c[2]
+                    + rxd.x * c[3]
+                    + rxd.y * c[4]
+                    + rxd.z * c[5]
+            }),
+        );
+        let x = mb.inv_augmented_mass().solve(&w)?;
+        Some(w.dot(&x))
     }
 
     /// Kinetic energy of every body, J (rapier's `RigidBody::kinetic_energy`).

@@ -22,7 +22,8 @@ use rand_chacha::ChaCha8Rng;
 
 const DT: f64 = crate::common::DT;
 
-fn urdf_file() -> std::path::PathBuf {
+/// `excavator_urdf/excavator.urdf`.
+pub fn urdf_file() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../excavator_urdf/excavator.urdf")
 }
 
@@ -313,7 +314,7 @@ fn the_fixture_file_is_the_built_in_defaults() {
         .create(NAME, &ParamDoc::defaults())
         .unwrap();
     assert_eq!(p.ports().inputs().len(), 6);
-    assert_eq!(p.ports().outputs().len(), 21);
+    assert_eq!(p.ports().outputs().len(), 29);
 }
 
 /// Random valve commands in [-10, 10] V, each held 0.05-0.5 s, and random external forces.

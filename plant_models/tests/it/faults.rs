@@ -288,3 +288,202 @@ fn fault_api_names_targets_and_classes() {
     assert!(p.active_faults().is_empty(), "reset clears faults");
     println!("fault errors: {msg}");
 }
+
+mod excavator {
+    //! The excavator takes the same physical faults as the bench rig, per cylinder.
+
+    use plant_models::{FaultClass, FaultError, FaultKind, ParamDoc, Plant, Registry};
+
+    use crate::common::{DT, fixtures};
+
+    fn plant() -> Box<dyn Plant> {
+        let doc = ParamDoc::from_file(&fixtures().join("excavator.toml")).unwrap();
+        Registry::with_builtins().create("excavator", &doc).unwrap()
+    }
+
+    /// Steps `n` times with valve commands `u` (boom, arm, bucket); returns the final outputs.
+    fn run(p: &mut Box<dyn Plant>, n: usize, u: [f64; 3]) -> Vec<f64> {
+        let mut inputs = vec![0.0; p.ports().inputs().len()];
+        for c in 0..3 {
+            inputs[2 * c] = u[c];
+        }
+        for _ in 0..n {
+            p.step(DT, &inputs).unwrap();
+        }
+        p.true_outputs().to_vec()
+    }
+
+    fn get(p: &Box<dyn Plant>, o: &[f64], name: &str) -> f64 {
+        o[p.ports().output_index(name).unwrap()]
+    }
+
+    /// Rod travel of cylinder `c` over `n` steps of `u`, with and without `fault` on `target`.
+    fn travel(c: &str, target: &str, fault: FaultKind, n: usize, u: [f64; 3]) -> (f64, f64) {
+        let pos = format!("{c}.position");
+        let mut out = [0.0; 2];
+        for (i, faulty) in [false, true].into_iter().enumerate() {
+            let mut p = plant();
+            let x0 = p.output(&pos).unwrap();
+            if faulty {
+                p.set_fault(target, fault).unwrap();
+            }
+            let o = run(&mut p, n, u);
+            out[i] = get(&p, &o, &pos) - x0;
+        }
+        (out[0], out[1])
+    }
+
+    #[test]
+    fn every_cylinder_has_valve_and_leakage_targets_and_the_supply_is_shared() {
+        let p = plant();
+        let names: Vec<String> = p
+            .fault_targets()
+            .into_iter()
+            .filter(|t| !t.classes.iter().any(|c| c.is_sensor()))
+            .map(|t| t.name)
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "boom.valve",
+                "boom.cylinder",
+                "arm.valve",
+                "arm.cylinder",
+                "bucket.valve",
+                "bucket.cylinder",
+                "supply"
+            ]
+        );
+        let mut p = plant();
+        let e = p
+            .set_fault("arm.valve", FaultKind::SupplyPressureDrop { drop: 1e6 })
+            .unwrap_err();
+        assert!(matches!(e, FaultError::WrongClass { .. }), "{e}");
+        let e = p
+            .set_fault("stick.valve", FaultKind::ValveGain { factor: 0.5 })
+            .unwrap_err();
+        assert!(matches!(e, FaultError::UnknownTarget { .. }), "{e}");
+        println!("{e}");
+        p.set_fault("arm.valve", FaultKind::ValveGain { factor: 0.5 })
+            .unwrap();
+        p.set_fault("supply", FaultKind::SupplyPressureDrop { drop: 2e6 })
+            .unwrap();
+        assert_eq!(p.active_faults().len(), 2);
+        assert!(p.clear_fault("arm.valve", FaultClass::ValveGain).unwrap());
+        assert!(!p.clear_fault("arm.valve", FaultClass::ValveGain).unwrap());
+        p.reset();
+        assert!(p.active_faults().is_empty(), "reset clears the faults");
+    }
+
+    #[test]
+    fn valve_stuck_offset_and_gain_move_or_slow_their_cylinder() {
+        // stuck open at 30 % with no command: the arm runs
+        let (healthy, stuck) = travel(
+            "arm",
+            "arm.valve",
+            FaultKind::ValveStuck {
+                position: Some(0.3),
+            },
+            250,
+            [0.0; 3],
+        );
+        println!(
+            "arm, 0 V for 0.5 s: healthy {:.2} mm, valve stuck at 30 %: {:.1} mm",
+            healthy * 1e3,
+            stuck * 1e3
+        );
+        assert!(healthy.abs() < 1e-3 && stuck > 0.05);
+        // null offset of 5 %: the bucket drifts with no command
+        let (healthy, drift) = travel(
+            "bucket",
+            "bucket.valve",
+            FaultKind::ValveOffset { offset: -0.05 },
+            500,
+            [0.0; 3],
+        );
+        println!(
+            "bucket, 0 V for 1 s: healthy {:.2} mm, offset -5 %: {:.1} mm",
+            healthy * 1e3,
+            drift * 1e3
+        );
+        assert!(healthy.abs() < 1e-3 && drift < -0.01);
+        // half the gain: the boom rises about half as far at 2 V (the flow is ~ the opening)
+        let (healthy, weak) = travel(
+            "boom",
+            "boom.valve",
+            FaultKind::ValveGain { factor: 0.5 },
+            250,
+            [2.0, 0.0, 0.0],
+        );
+        println!(
+            "boom, 2 V for 0.5 s: healthy {:.1} mm, gain x0.5: {:.1} mm (ratio {:.2})",
+            healthy * 1e3,
+            weak * 1e3,
+            weak / healthy
+        );
+        assert!(healthy > 0.02);
+        assert!(
+            (0.35..0.65).contains(&(weak / healthy)),
+            "{}",
+            weak / healthy
+        );
+    }
+
+    #[test]
+    fn supply_drop_lowers_the_stall_pressure_of_every_cylinder() {
+        // bucket driven against its end stop: the cap side rises to the supply pressure
+        let stall = |drop: Option<f64>| {
+            let mut p = plant();
+            if let Some(drop) = drop {
+                p.set_fault("supply", FaultKind::SupplyPressureDrop { drop })
+                    .unwrap();
+            }
+            let o = run(&mut p, 1000, [0.0, 0.0, 10.0]);
+            get(&p, &o, "bucket.pressure_cap")
+        };
+        let (healthy, dropped) = (stall(None), stall(Some(5e6)));
+        println!(
+            "bucket at its stop, 10 V: cap {:.2} MPa healthy, {:.2} MPa with the supply 5 MPa down",
+            healthy / 1e6,
+            dropped / 1e6
+        );
+        assert!((healthy - 15e6).abs() < 0.3e6);
+        assert!((dropped - 10e6).abs() < 0.3e6);
+    }
+
+    #[test]
+    fn leakage_lets_the_boom_creep_down_under_its_weight() {
+        let (healthy, leaky) = travel(
+            "boom",
+            "boom.cylinder",
+            FaultKind::LeakageIncrease {
+                internal: 1e-10,
+                external: 0.0,
+            },
+            1000,
+            [0.0; 3],
+        );
+        println!(
+            "boom, valve centred for 2 s: healthy {:.3} mm, internal leakage 1e-10 m^3/(s Pa): {:.1} mm",
+            healthy * 1e3,
+            leaky * 1e3
+        );
+        // across the piston the oil only moves until both chambers are at F/(A1 - A2): a
+        // small creep (the rod side is compressed), much more than the healthy drift
+        assert!(healthy.abs() < 0.5e-3);
+        assert!(leaky < 10.0 * healthy.min(-1e-5), "creeps down: {leaky}");
+        let (_, ext) = travel(
+            "boom",
+            "boom.cylinder",
+            FaultKind::LeakageIncrease {
+                internal: 0.0,
+                external: 1e-10,
+            },
+            1000,
+            [0.0; 3],
+        );
+        println!("  external leakage 1e-10: {:.1} mm", ext * 1e3);
+        // out of the cap side to the drain: the boom sinks steadily
+        assert!(ext < 3.0 * leaky, "creeps down: {ext}");
+    }
+}

@@ -15,5 +15,6 @@ mod hydraulic_mode;
 mod physics;
 mod registry_and_ports;
 mod robustness;
+mod soil;
 mod steady_velocity;
 mod valve_response;

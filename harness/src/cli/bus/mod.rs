@@ -5,6 +5,7 @@ mod decode;
 mod dump;
 mod send;
 mod serve;
+mod socketcand;
 
 use clap::Subcommand;
 
@@ -22,6 +23,8 @@ pub enum BusCommand {
     Send(send::Args),
     /// Decode a candump log through a DBC: one line per frame with its signals.
     Decode(decode::Args),
+    /// Serve the bus to socketcand clients (python-can's interface="socketcand") over TCP.
+    Socketcand(socketcand::Args),
 }
 
 /// Runs a `hil bus` subcommand.
@@ -31,6 +34,7 @@ pub fn run(cmd: BusCommand) -> CliResult {
         BusCommand::Dump(a) => dump::run(a),
         BusCommand::Send(a) => send::run(a),
         BusCommand::Decode(a) => decode::run(a),
+        BusCommand::Socketcand(a) => socketcand::run(a),
     }
 }
 

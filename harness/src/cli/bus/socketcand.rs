@@ -1,0 +1,245 @@
+//! `hil bus socketcand --bus BUS`: a socketcand server (raw mode) on a bench_can bus, so
+//! that python-can joins it with `can.Bus(interface="socketcand", ...)`.
+//!
+//! With `--exec -- CMD...` it also starts CMD once it is listening (`{host}`, `{port}`,
+//! `{channel}` in CMD replaced by where it listens) and lives exactly as long as CMD:
+//! that is how a scenario runs a python-can controller, because the runner supervises
+//! one process (group) per controller. CMD is in this process's group, so the runner's
+//! SIGTERM/SIGKILL to the group reaches it; it also gets SIGTERM should this process die
+//! first (`PR_SET_PDEATHSIG`), so it is never orphaned.
+
+use std::net::SocketAddr;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::process::{Child, Command, ExitStatus};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, anyhow};
+use bench_can::log::interface_name;
+use bench_can::socketcand::{Event, EventKind, Server, ServerConfig, SocketcandError};
+use bench_can::{BusSpec, OpenError};
+
+use super::super::signals::Stop;
+use super::super::{Classify, CliResult, Exit, Failure};
+use super::open_failure;
+
+/// socketcand's own default port.
+const DEFAULT_LISTEN: &str = "127.0.0.1:29536";
+/// How often the foreground loop looks at signals and the child.
+const POLL: Duration = Duration::from_millis(20);
+/// The child's grace between SIGTERM and SIGKILL when we stop it.
+const CHILD_GRACE: Duration = Duration::from_secs(1);
+
+/// Arguments of `hil bus socketcand`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The bus to serve: virtual:NAME or socketcan:IFACE. Each client joins it as a
+    /// participant of its own.
+    #[arg(long)]
+    bus: String,
+    /// Address to listen on, HOST:PORT. Port 0 picks a free port (printed, and given to
+    /// --exec as {port}). Anything but loopback lets other machines put frames on the bus.
+    #[arg(long, default_value = DEFAULT_LISTEN, value_name = "HOST:PORT")]
+    listen: SocketAddr,
+    /// The channel name clients open (python-can's channel=). Default: the bus's
+    /// channel (NAME of virtual:NAME, IFACE of socketcan:IFACE).
+    #[arg(long)]
+    channel: Option<String>,
+    /// Start the command after `--` once listening, and exit when it exits: 0 if it
+    /// exited with 0, 3 otherwise. {host}, {port} and {channel} in it are replaced.
+    #[arg(long, requires = "command")]
+    exec: bool,
+    /// The command of --exec: `--exec -- python3 ctl.py --port {port}`.
+    #[arg(last = true, value_name = "CMD", requires = "exec")]
+    command: Vec<String>,
+}
+
+fn start_child(argv: &[String], addr: SocketAddr, channel: &str) -> CliResult<Child> {
+    let argv: Vec<String> = argv
+        .iter()
+        .map(|a| {
+            a.replace("{host}", &addr.ip().to_string())
+                .replace("{port}", &addr.port().to_string())
+                .replace("{channel}", channel)
+        })
+        .collect();
+    let mut cmd = Command::new(&argv[0]);
+    cmd.args(&argv[1..]);
+    // SAFETY: prctl and getppid are async-signal-safe; nothing else runs between fork
+    // and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let child = cmd.spawn().map_err(|e| Failure {
+        exit: Exit::ControllerFault,
+        error: anyhow!("--exec: cannot start `{}`: {e}", argv.join(" ")),
+    })?;
+    eprintln!(
+        "hil bus socketcand: started `{}` (pid {})",
+        argv.join(" "),
+        child.id()
+    );
+    Ok(child)
+}
+
+fn describe(s: ExitStatus) -> String {
+    match (s.code(), s.signal()) {
+        (Some(c), _) => format!("exited with status {c}"),
+        (None, Some(sig)) => format!("was killed by signal {sig}"),
+        _ => "ended".into(),
+    }
+}
+
+/// SIGTERM, a grace period, SIGKILL; reaps it.
+fn stop_child(child: &mut Child) -> Option<ExitStatus> {
+    if let Ok(Some(s)) = child.try_wait() {
+        return Some(s);
+    }
+    // SAFETY: kill(2) on our own child's pid, which has not been reaped yet.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    let deadline = Instant::now() + CHILD_GRACE;
+    while Instant::now() < deadline {
+        if let Ok(Some(s)) = child.try_wait() {
+            return Some(s);
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = child.kill();
+    child.wait().ok()
+}
+
+/// Serves until SIGINT/SIGTERM (or until the `--exec` command exits), printing client
+/// events to stderr.
+pub fn run(args: Args) -> CliResult {
+    let stop = Stop::install()
+        .context("installing signal handlers")
+        .internal()?;
+    let spec = BusSpec::parse(&args.bus).map_err(open_failure)?;
+    let channel = args
+        .channel
+        .clone()
+        .unwrap_or_else(|| interface_name(&args.bus).to_string());
+    // The bus must be there now: a server whose clients all fail later helps nobody.
+    drop(super::open(&args.bus)?);
+    let server = Server::bind(args.listen, ServerConfig::new(&channel)).map_err(|e| {
+        let exit = match e {
+            SocketcandError::BadChannel { .. } => Exit::Input,
+            _ => Exit::Runtime,
+        };
+        Failure {
+            exit,
+            error: e.into(),
+        }
+    })?;
+    let addr = server.local_addr();
+    if !addr.ip().is_loopback() {
+        eprintln!(
+            "hil bus socketcand: warning: listening on {addr}, not loopback: whoever reaches \
+             this port can send frames on {}",
+            args.bus
+        );
+    }
+    let bus = spec.to_string();
+    let open = Arc::new(move || -> Result<Box<dyn bench_can::CanBus>, OpenError> {
+        bench_can::open(&bus)
+    });
+    // The bus failing under a client means the bus is gone (its broker stopped, the
+    // interface went down): serving on would leave an --exec command waiting for ever.
+    let bus_gone = Arc::new(AtomicBool::new(false));
+    let events = {
+        let bus_gone = Arc::clone(&bus_gone);
+        Arc::new(move |e: Event| {
+            if e.kind == EventKind::BusError {
+                bus_gone.store(true, Ordering::Relaxed);
+            }
+            eprintln!("hil bus socketcand: {e}");
+        })
+    };
+    let running = server.spawn(open, events).runtime()?;
+    eprintln!(
+        "hil bus socketcand: serving {} as channel '{channel}' on {addr} (socketcand raw mode); \
+         stop with Ctrl-C",
+        args.bus
+    );
+    let mut child = match args.command.as_slice() {
+        [] => None,
+        argv => match start_child(argv, addr, &channel) {
+            Ok(c) => Some(c),
+            Err(f) => {
+                running.stop();
+                return Err(f);
+            }
+        },
+    };
+    let mut ended: Option<ExitStatus> = None;
+    while !stop.requested() && !bus_gone.load(Ordering::Relaxed) {
+        if let Some(c) = child.as_mut() {
+            match c.try_wait() {
+                Ok(Some(s)) => {
+                    ended = Some(s);
+                    break;
+                }
+                Ok(None) => {}
+                Err(e) => {
+                    running.stop();
+                    return Err(anyhow!("waiting for the --exec command: {e}")).runtime();
+                }
+            }
+        }
+        std::thread::sleep(POLL);
+    }
+    let stats = running.stop();
+    eprintln!(
+        "hil bus socketcand: stopped: {} clients, {} frames to the bus, {} to clients, {} malformed, {} dropped",
+        stats.clients, stats.frames_to_bus, stats.frames_to_clients, stats.malformed, stats.dropped
+    );
+    let gone = || {
+        Err(anyhow!(
+            "{}: the bus failed under a client (see above): stopped serving",
+            args.bus
+        ))
+        .runtime()
+    };
+    let Some(mut c) = child else {
+        return if bus_gone.load(Ordering::Relaxed) {
+            gone()
+        } else {
+            Ok(())
+        };
+    };
+    let status = match ended {
+        Some(s) => s,
+        // Stopped by a signal or by the bus: the command goes too.
+        None => {
+            if let Some(s) = stop_child(&mut c) {
+                eprintln!(
+                    "hil bus socketcand: the --exec command {} (stopped by hil)",
+                    describe(s)
+                );
+            }
+            return if bus_gone.load(Ordering::Relaxed) {
+                gone()
+            } else {
+                Ok(())
+            };
+        }
+    };
+    eprintln!(
+        "hil bus socketcand: the --exec command {}",
+        describe(status)
+    );
+    if status.success() {
+        Ok(())
+    } else {
+        Err(Failure {
+            exit: Exit::ControllerFault,
+            error: anyhow!("the --exec command {}", describe(status)),
+        })
+    }
+}

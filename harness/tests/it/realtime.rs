@@ -1,0 +1,239 @@
+//! Real-time mode and the runner's buses end to end: a short real-time run against the
+//! real `p_controller` process has every `realtime` field in `report.json` and passes
+//! its criteria (timing figures are not asserted: this is a test, not a benchmark — only
+//! that they are there and counted); refused scheduling requests are reported with their
+//! errno; a SocketCAN bus that cannot be opened is invalid input (exit 2) before anything
+//! is started.
+
+use std::path::Path;
+use std::time::Duration;
+
+use serde_json::Value;
+
+use crate::common::{Done, p_controller_cmd, report, run_for, write_scenario};
+
+const T: Duration = Duration::from_secs(120);
+
+fn step(dir: &Path, head: &str) -> std::path::PathBuf {
+    write_scenario(
+        dir,
+        "rt_step",
+        head,
+        "",
+        "[reference.bucket]\nkind = \"step\"\nfrom = 0.05\nto = 0.15\nat = 0.2\n\n\
+         [criteria.bucket]\nmax_abs_error_mm = 101.0\nmean_abs_error_mm = 30.0\n\n\
+         [criteria.can]\nbad_frames = 0\n",
+    )
+}
+
+fn hil_run(sc: &Path, out: &Path, extra: &[&str]) -> Done {
+    let mut args = vec![
+        "run",
+        sc.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--controller",
+    ];
+    let ctrl = p_controller_cmd("");
+    args.push(&ctrl);
+    args.extend_from_slice(extra);
+    run_for(&args, T)
+}
+
+fn num(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+fn assert_percentiles(v: &Value, samples: u64) {
+    for p in ["p50", "p99", "p999", "max"] {
+        assert!(num(&v[p]) >= 0.0, "{p} in {v}");
+    }
+    assert!(num(&v["p50"]) <= num(&v["p99"]) && num(&v["p99"]) <= num(&v["p999"]));
+    assert!(num(&v["p999"]) <= num(&v["max"]));
+    assert_eq!(v["samples"].as_u64(), Some(samples), "{v}");
+}
+
+#[test]
+fn a_two_second_real_time_run_reports_its_timing_and_passes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = step(tmp.path(), "duration = 2.0");
+    let out = tmp.path().join("run");
+    let d = hil_run(&sc, &out, &["--mode", "realtime"]);
+    assert_eq!(
+        d.code,
+        Some(0),
+        "stdout:\n{}\nstderr:\n{}",
+        d.stdout,
+        d.stderr
+    );
+    let r = report(&out);
+    assert_eq!(r["mode"], "realtime");
+    assert_eq!(r["verdict"], "pass");
+    assert_eq!(num(&r["sim_time_s"]), 2.0);
+    // Paced by the wall clock: 2 s of simulation take at least about 2 s.
+    assert!(
+        num(&r["realtime_factor"]) < 1.05,
+        "{}",
+        r["realtime_factor"]
+    );
+    let rt = &r["realtime"];
+    let g = &rt["granted"];
+    for field in ["sched_fifo", "mlock", "mlock_future"] {
+        assert!(g[field].is_boolean(), "granted.{field}: {g}");
+    }
+    for field in ["priority", "cpu", "controller_cpu"] {
+        assert!(
+            g[field].is_null() || g[field].is_u64(),
+            "granted.{field}: {g}"
+        );
+    }
+    // What was granted or refused, never silence: each default request is one or the other.
+    let refused: Vec<&str> = rt["refused"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x["what"].as_str().unwrap())
+        .collect();
+    assert!(
+        g["sched_fifo"] == true || refused.contains(&"sched_fifo"),
+        "{rt}"
+    );
+    assert!(g["mlock"] == true || refused.contains(&"mlock"), "{rt}");
+    assert_eq!(num(&rt["spin_us"]), 200.0);
+    assert_percentiles(&rt["cycle_lateness_us"], 1000);
+    assert_percentiles(&rt["plant_step_us"], 1000);
+    assert!(num(&rt["plant_step_us"]["p50"]) > 0.0, "{rt}");
+    // Deadline misses are counted (whatever their number) and every tick is accounted
+    // for: an answer with a latency, or a miss.
+    let misses = r["can"]["deadline_misses"].as_u64().unwrap();
+    let answered = r["can"]["latency_us"]["samples"].as_u64().unwrap();
+    assert_eq!(answered + misses, 1000, "{}", r["can"]);
+    assert!(r["can"]["latency_us"]["p999"].is_number());
+    for h in ["controller_latency_histogram", "cycle_lateness_histogram"] {
+        let counts: u64 = rt[h]["counts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_u64().unwrap())
+            .sum::<u64>()
+            + rt[h]["above"].as_u64().unwrap();
+        let want = if h.starts_with("controller") {
+            answered
+        } else {
+            1000
+        };
+        assert_eq!(counts, want, "{h}: {}", rt[h]);
+    }
+    for field in ["plant_overruns", "late_commands", "ticks_late_by_a_period"] {
+        assert!(rt[field].is_u64(), "{field}: {rt}");
+    }
+    assert!(
+        d.stdout.contains("realtime: deadline misses"),
+        "{}",
+        d.stdout
+    );
+    assert!(
+        d.stdout.contains("cycle lateness p50/p99/p99.9/max"),
+        "{}",
+        d.stdout
+    );
+    // Lockstep reports have no `realtime` object.
+    let out2 = tmp.path().join("lockstep");
+    let d = hil_run(&sc, &out2, &[]);
+    assert_eq!(d.code, Some(0), "{}", d.stderr);
+    assert!(report(&out2).get("realtime").is_none());
+}
+
+#[test]
+fn refused_requests_are_reported_with_their_errno_and_the_run_goes_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = step(tmp.path(), "duration = 0.3\nmode = \"realtime\"");
+    let out = tmp.path().join("run");
+    let d = hil_run(
+        &sc,
+        &out,
+        &[
+            "--rt-priority",
+            "none",
+            "--cpu",
+            "4000",
+            "--controller-cpu",
+            "none",
+            "--no-mlock",
+            "--spin-us",
+            "50",
+        ],
+    );
+    // The criteria are for the whole step; what matters is that the run went on.
+    assert!(matches!(d.code, Some(0) | Some(1)), "{}", d.stderr);
+    let rt = report(&out)["realtime"].clone();
+    assert_eq!(rt["granted"]["sched_fifo"], false);
+    assert!(rt["granted"]["cpu"].is_null() && rt["granted"]["controller_cpu"].is_null());
+    assert_eq!(rt["granted"]["mlock"], false);
+    assert_eq!(num(&rt["spin_us"]), 50.0);
+    let refused = rt["refused"].as_array().unwrap();
+    assert_eq!(refused.len(), 1, "{rt}");
+    assert_eq!(refused[0]["what"], "cpu");
+    assert_eq!(refused[0]["errno"], libc::EINVAL);
+    assert!(refused[0]["error"].as_str().unwrap().contains("CPU 4000"));
+    assert!(
+        d.stdout.contains("realtime: cpu refused: EINVAL"),
+        "{}",
+        d.stdout
+    );
+}
+
+#[test]
+fn bad_real_time_flags_are_invalid_input() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = step(tmp.path(), "duration = 0.1");
+    for (flag, value, message) in [
+        ("--rt-priority", "0", "SCHED_FIFO priorities are 1 to 99"),
+        ("--rt-priority", "high", "expected a number or `none`"),
+        ("--cpu", "one", "expected a number or `none`"),
+    ] {
+        let out = tmp.path().join("run");
+        let d = hil_run(&sc, &out, &["--mode", "realtime", flag, value]);
+        assert_eq!(d.code, Some(2), "{flag} {value}: {}", d.stderr);
+        assert!(d.stderr.contains(message), "{flag} {value}: {}", d.stderr);
+    }
+}
+
+#[test]
+fn a_socketcan_bus_that_cannot_be_opened_is_invalid_input_and_starts_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = step(tmp.path(), "duration = 0.1");
+    // No interface name: refused when the scenario is checked, naming the field.
+    let out = tmp.path().join("noname");
+    let d = hil_run(&sc, &out, &["--bus", "socketcan:"]);
+    assert_eq!(d.code, Some(2), "{}", d.stderr);
+    assert!(
+        d.stderr
+            .contains("bus: bus 'socketcan:': missing interface name"),
+        "{}",
+        d.stderr
+    );
+    // An interface that is not there (or no CAN in this kernel at all): refused when
+    // the bus is opened, before the controller is started.
+    for mode in ["lockstep", "realtime"] {
+        let out = tmp.path().join(format!("missing-{mode}"));
+        let d = hil_run(
+            &sc,
+            &out,
+            &["--bus", "socketcan:hilnosuch0", "--mode", mode],
+        );
+        assert_eq!(d.code, Some(2), "{}", d.stderr);
+        assert!(d.stderr.contains("cannot open the bus"), "{}", d.stderr);
+        assert!(
+            d.stderr.contains("no CAN interface named 'hilnosuch0'")
+                || d.stderr.contains("this kernel has no SocketCAN support"),
+            "{}",
+            d.stderr
+        );
+        assert!(
+            !out.join("controller.stdout").exists(),
+            "a controller was started"
+        );
+        assert!(!out.join("report.json").exists());
+    }
+}

@@ -1,0 +1,231 @@
+//! `hil bus socketcand` as a process: bad input and exit codes, a port in use, `--exec`
+//! (substitution, the command's exit, no orphan on SIGTERM), and `socketcan:` without
+//! an interface in the other bus commands.
+
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::time::{Duration, Instant};
+
+use crate::common::{Running, run, serve, workspace};
+
+const T: Duration = Duration::from_secs(30);
+
+fn listening_addr(p: &mut Running) -> String {
+    let line = p.wait_stderr("(socketcand raw mode)", T);
+    line.split(" on ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .unwrap_or_else(|| panic!("no address in {line:?}"))
+        .to_string()
+}
+
+#[test]
+fn a_second_server_on_a_port_in_use_fails_clearly_with_exit_1() {
+    let _bus = serve("scd-inuse", &[]);
+    let mut first = Running::spawn(&[
+        "bus",
+        "socketcand",
+        "--bus",
+        "virtual:scd-inuse",
+        "--listen",
+        "127.0.0.1:0",
+    ]);
+    let addr = listening_addr(&mut first);
+    let d = run(&[
+        "bus",
+        "socketcand",
+        "--bus",
+        "virtual:scd-inuse",
+        "--listen",
+        &addr,
+    ]);
+    assert_eq!(d.code, Some(1), "{}", d.stderr);
+    assert!(
+        d.stderr
+            .contains(&format!("cannot listen on {addr}: address already in use"))
+            && d.stderr.contains("--listen HOST:PORT"),
+        "{}",
+        d.stderr
+    );
+    // The first one is unharmed: it still greets.
+    let mut s = TcpStream::connect(&addr).unwrap();
+    s.set_read_timeout(Some(T)).unwrap();
+    let mut hi = [0u8; 6];
+    s.read_exact(&mut hi).unwrap();
+    assert_eq!(&hi, b"< hi >");
+    first.signal(libc::SIGTERM);
+    let d = first.finish(T);
+    assert_eq!(d.code, Some(0), "{}", d.stderr);
+    assert!(d.stderr.contains("stopped: 1 clients"), "{}", d.stderr);
+}
+
+#[test]
+fn bad_buses_and_addresses_are_invalid_input_or_absent_buses() {
+    for (args, code, want) in [
+        (vec!["--bus", "socketcan:"], 2, "missing interface name"),
+        (vec!["--bus", "pcan:usb1"], 2, "unknown backend 'pcan'"),
+        (
+            vec!["--bus", "virtual:scd-nobody-serves-this"],
+            1,
+            "no virtual bus named",
+        ),
+        (
+            vec!["--bus", "virtual:x", "--listen", "localhost"],
+            2,
+            "invalid value 'localhost'",
+        ),
+        (vec!["--bus", "virtual:x", "--", "true"], 2, "--exec"),
+    ] {
+        let mut all = vec!["bus", "socketcand"];
+        all.extend_from_slice(&args);
+        let d = run(&all);
+        assert_eq!(d.code, Some(code), "{args:?}: {}", d.stderr);
+        assert!(d.stderr.contains(want), "{args:?}: {}", d.stderr);
+    }
+}
+
+#[test]
+fn socketcan_without_an_interface_is_invalid_input_everywhere() {
+    let scenario = workspace().join("fixtures/scenarios/bucket_step.toml");
+    for args in [
+        vec!["bus", "dump", "socketcan:"],
+        vec!["bus", "send", "socketcan:", "123#00"],
+        vec!["run", scenario.to_str().unwrap(), "--bus", "socketcan:"],
+    ] {
+        let d = run(&args);
+        assert_eq!(d.code, Some(2), "{args:?}: {}", d.stderr);
+        assert!(
+            d.stderr.contains("'socketcan:'") && d.stderr.contains("missing interface name"),
+            "{args:?}: {}",
+            d.stderr
+        );
+    }
+}
+
+#[test]
+fn exec_gets_the_address_and_its_exit_decides_ours() {
+    let _bus = serve("scd-exec", &[]);
+    let base = [
+        "bus",
+        "socketcand",
+        "--bus",
+        "virtual:scd-exec",
+        "--listen",
+        "127.0.0.1:0",
+        "--exec",
+        "--",
+    ];
+    let with = |cmd: &[&str]| {
+        let mut a: Vec<&str> = base.to_vec();
+        a.extend_from_slice(cmd);
+        run(&a)
+    };
+    let d = with(&["sh", "-c", "echo {host} {port} {channel}"]);
+    assert_eq!(d.code, Some(0), "{}", d.stderr);
+    let words: Vec<&str> = d.stdout.split_whitespace().collect();
+    assert_eq!(words.len(), 3, "{}", d.stdout);
+    assert_eq!((words[0], words[2]), ("127.0.0.1", "scd-exec"));
+    assert!(words[1].parse::<u16>().is_ok_and(|p| p > 0), "{}", d.stdout);
+    assert!(
+        d.stderr.contains(&format!("on 127.0.0.1:{}", words[1])),
+        "{}",
+        d.stderr
+    );
+
+    let d = with(&["sh", "-c", "exit 7"]);
+    assert_eq!(d.code, Some(3), "{}", d.stderr);
+    assert!(
+        d.stderr.contains("the --exec command exited with status 7"),
+        "{}",
+        d.stderr
+    );
+
+    let d = with(&["/nonexistent/controller"]);
+    assert_eq!(d.code, Some(3), "{}", d.stderr);
+    assert!(
+        d.stderr.contains("cannot start `/nonexistent/controller`"),
+        "{}",
+        d.stderr
+    );
+}
+
+#[test]
+fn sigterm_stops_the_server_and_its_command_leaving_no_orphan() {
+    let _bus = serve("scd-term", &[]);
+    let mut p = Running::spawn(&[
+        "bus",
+        "socketcand",
+        "--bus",
+        "virtual:scd-term",
+        "--listen",
+        "127.0.0.1:0",
+        "--exec",
+        "--",
+        "sleep",
+        "60",
+    ]);
+    let line = p.wait_stderr("started `sleep 60`", T);
+    let pid: libc::pid_t = line
+        .rsplit("(pid ")
+        .next()
+        .and_then(|s| s.trim_end_matches(')').parse().ok())
+        .unwrap_or_else(|| panic!("no pid in {line:?}"));
+    let t0 = Instant::now();
+    p.signal(libc::SIGTERM);
+    let d = p.finish(T);
+    assert_eq!(d.code, Some(0), "{}", d.stderr);
+    assert!(d.stderr.contains("(stopped by hil)"), "{}", d.stderr);
+    assert!(t0.elapsed() < Duration::from_secs(10));
+    // SAFETY: signal 0 only checks for existence.
+    assert!(
+        unsafe { libc::kill(pid, 0) } != 0,
+        "sleep {pid} outlived hil bus socketcand"
+    );
+}
+
+/// The bus going away under a client (its `hil bus serve` stopped) ends the server and
+/// its `--exec` command: nothing is left waiting for a bus that will not come back.
+#[test]
+fn the_bus_going_away_ends_the_server_and_its_command() {
+    let bus = serve("scd-gone", &[]);
+    let mut p = Running::spawn(&[
+        "bus",
+        "socketcand",
+        "--bus",
+        "virtual:scd-gone",
+        "--listen",
+        "127.0.0.1:0",
+        "--exec",
+        "--",
+        "sleep",
+        "60",
+    ]);
+    let addr = listening_addr(&mut p);
+    let line = p.wait_stderr("started `sleep 60`", T);
+    let pid: libc::pid_t = line
+        .rsplit("(pid ")
+        .next()
+        .and_then(|s| s.trim_end_matches(')').parse().ok())
+        .unwrap_or_else(|| panic!("no pid in {line:?}"));
+    let mut s = TcpStream::connect(&addr).unwrap();
+    s.set_read_timeout(Some(T)).unwrap();
+    let mut buf = [0u8; 6];
+    s.read_exact(&mut buf).unwrap();
+    s.write_all(b"< open scd-gone >").unwrap();
+    s.read_exact(&mut buf).unwrap();
+    assert_eq!(&buf, b"< ok >");
+    p.wait_stderr("opened: channel 'scd-gone'", T);
+    bus.signal(libc::SIGTERM);
+    let d = p.finish(T);
+    assert_eq!(d.code, Some(1), "{}", d.stderr);
+    assert!(
+        d.stderr.contains("bus error") && d.stderr.contains("the bus failed under a client"),
+        "{}",
+        d.stderr
+    );
+    // SAFETY: signal 0 only checks for existence.
+    assert!(
+        unsafe { libc::kill(pid, 0) } != 0,
+        "sleep {pid} outlived hil bus socketcand"
+    );
+}
