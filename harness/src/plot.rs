@@ -190,7 +190,13 @@ fn xy_chart(
             .flat_map(|s| s.points.iter().copied())
             .filter(|(x, y)| x.is_finite() && y.is_finite())
     };
-    let x = padded_range(finite().map(|p| p.0), 0.0);
+    // A time axis fills the chart; scattered points at the ends would be cut in half.
+    let x_pad = if matches!(style, Style::Line) {
+        0.0
+    } else {
+        0.05
+    };
+    let x = padded_range(finite().map(|p| p.0), x_pad);
     let y = padded_range(finite().map(|p| p.1), 0.05);
 
     draw(path, |root| {

@@ -467,6 +467,15 @@ fn run_on<B: RunBus>(
             Err(e) => rt_refused.push(Refusal::from_io("controller_cpu", e)),
         }
     }
+    // ... and a real-time priority below the harness's: on a loaded machine a controller
+    // on the normal scheduler misses deadlines whatever the harness does.
+    let mut controller_priority = None;
+    if let Some(prio) = rt_opts.request.controller_priority.filter(|_| realtime) {
+        match ctrl.set_fifo(prio) {
+            Ok(()) => controller_priority = Some(prio),
+            Err(e) => rt_refused.push(Refusal::from_io("controller_sched_fifo", e)),
+        }
+    }
     let stop = || opts.stop.is_some_and(|s| s.load(Ordering::Relaxed));
 
     let period = sc.period;
@@ -849,8 +858,14 @@ fn run_on<B: RunBus>(
     let loop_wall = tick_loop_start.elapsed().as_secs_f64();
     let end = end.unwrap_or(End::Completed);
     // The normal scheduler again before anything waits on the controller.
-    let realtime_report =
-        rt.map(|clock| clock.finish(controller_cpu, rt_refused, &counters.latency_us));
+    let realtime_report = rt.map(|clock| {
+        clock.finish(
+            controller_cpu,
+            controller_priority,
+            rt_refused,
+            &counters.latency_us,
+        )
+    });
 
     // The end: tell the controller, stop it, flush.
     if matches!(end, End::Completed) {

@@ -141,6 +141,11 @@ impl Supervised {
         crate::realtime::sched::pin(self.pgid, cpu)
     }
 
+    /// Puts the controller's main thread under `SCHED_FIFO` at `priority`.
+    pub fn set_fifo(&self, priority: i32) -> std::io::Result<()> {
+        crate::realtime::sched::set_fifo(self.pgid, priority)
+    }
+
     /// The controller's pid (= its process group id).
     pub fn pid(&self) -> u32 {
         self.child.id()

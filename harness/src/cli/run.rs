@@ -52,6 +52,10 @@ pub struct Args {
     /// harness's; none on a one-CPU machine].
     #[arg(long, value_name = "N|none", value_parser = cpu)]
     pub controller_cpu: Option<Opt<usize>>,
+    /// Real time: SCHED_FIFO priority of the controller process (1-99), or `none` (it keeps
+    /// the normal scheduler).
+    #[arg(long, value_name = "N|none", default_value = "70", value_parser = priority)]
+    pub controller_rt_priority: Opt<i32>,
     /// Real time: do not lock memory (mlockall).
     #[arg(long)]
     pub no_mlock: bool,
@@ -92,6 +96,7 @@ impl Args {
             ..RealtimeOptions::default()
         };
         o.request.priority = self.rt_priority.0;
+        o.request.controller_priority = self.controller_rt_priority.0;
         if let Some(c) = self.cpu {
             o.request.cpu = c.0;
         }

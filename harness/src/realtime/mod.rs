@@ -128,17 +128,19 @@ impl Clock {
         self.times.late_commands += 1;
     }
 
-    /// Restores the normal scheduling and summarises the run: `controller_cpu` and
-    /// `refused` are the supervisor's part (pinning the controller), `latency_us` the
-    /// controller latencies.
+    /// Restores the normal scheduling and summarises the run: `controller_cpu`,
+    /// `controller_priority` and `refused` are the supervisor's part (pinning and
+    /// prioritising the controller), `latency_us` the controller latencies.
     pub fn finish(
         self,
         controller_cpu: Option<usize>,
+        controller_priority: Option<i32>,
         mut refused: Vec<Refusal>,
         latency_us: &[f64],
     ) -> RealtimeReport {
         let mut granted = self.applied.granted.clone();
         granted.controller_cpu = controller_cpu;
+        granted.controller_priority = controller_priority;
         refused.extend(self.applied.refused.iter().cloned());
         let spin_us = self.pacer.spin().as_secs_f64() * 1e6;
         let times = self.times;

@@ -31,6 +31,10 @@ pub struct Request {
     pub cpu: Option<usize>,
     /// CPU for the controller process; `None`: not pinned.
     pub controller_cpu: Option<usize>,
+    /// `SCHED_FIFO` priority for the controller process, below the harness's so that the
+    /// bench's clock always wins (as a controller manager runs under ros2_control);
+    /// `None`: the controller keeps the scheduler it was started with.
+    pub controller_priority: Option<i32>,
     /// Lock memory (`mlockall`).
     pub mlock: bool,
 }
@@ -46,6 +50,7 @@ impl Default for Request {
             priority: Some(80),
             cpu: last,
             controller_cpu: before,
+            controller_priority: Some(70),
             mlock: true,
         }
     }
@@ -62,6 +67,8 @@ pub struct Granted {
     pub cpu: Option<usize>,
     /// The CPU the controller process is pinned to (`null`: not pinned).
     pub controller_cpu: Option<usize>,
+    /// The controller's `SCHED_FIFO` priority (`null`: its own scheduler).
+    pub controller_priority: Option<i32>,
     /// Memory is locked (`mlockall`).
     pub mlock: bool,
     /// Future mappings are locked too (`MCL_FUTURE`).
@@ -158,6 +165,23 @@ pub fn pin(pid: libc::pid_t, cpu: usize) -> std::io::Result<()> {
     }
 }
 
+/// Puts process `pid` (its main thread; 0: the calling thread) under `SCHED_FIFO` at
+/// `priority`, with `SCHED_RESET_ON_FORK` so that its children do not inherit it.
+pub fn set_fifo(pid: libc::pid_t, priority: i32) -> std::io::Result<()> {
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: sched_setscheduler reads a param we own.
+    let rc = unsafe {
+        libc::sched_setscheduler(pid, libc::SCHED_FIFO | libc::SCHED_RESET_ON_FORK, &param)
+    };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
 /// Real-time settings in force on the calling thread; dropping restores the normal
 /// scheduler, the previous affinity and unlocks memory.
 #[derive(Debug)]
@@ -222,19 +246,12 @@ pub fn apply(req: &Request) -> Applied {
         }
     }
     if let Some(prio) = req.priority {
-        let param = libc::sched_param {
-            sched_priority: prio,
-        };
-        // SAFETY: sched_setscheduler on the calling thread with a param we own.
-        let rc = unsafe {
-            libc::sched_setscheduler(0, libc::SCHED_FIFO | libc::SCHED_RESET_ON_FORK, &param)
-        };
-        if rc == 0 {
-            a.granted.sched_fifo = true;
-            a.granted.priority = Some(prio);
-        } else {
-            a.refused
-                .push(refusal("sched_fifo", std::io::Error::last_os_error()));
+        match set_fifo(0, prio) {
+            Ok(()) => {
+                a.granted.sched_fifo = true;
+                a.granted.priority = Some(prio);
+            }
+            Err(e) => a.refused.push(refusal("sched_fifo", e)),
         }
     }
     a
@@ -270,6 +287,7 @@ mod tests {
             priority: None,
             cpu: Some(100_000),
             controller_cpu: None,
+            controller_priority: None,
             mlock: false,
         });
         assert_eq!(a.granted, Granted::default());
@@ -285,6 +303,7 @@ mod tests {
             priority: Some(0),
             cpu: None,
             controller_cpu: None,
+            controller_priority: None,
             mlock: false,
         });
         assert!(!a.granted.sched_fifo);
@@ -307,6 +326,7 @@ mod tests {
                     priority: None,
                     cpu: Some(cpu),
                     controller_cpu: None,
+                    controller_priority: None,
                     mlock: false,
                 });
                 assert_eq!(a.granted.cpu, Some(cpu), "{:?}", a.refused);

@@ -81,7 +81,7 @@ fn a_two_second_real_time_run_reports_its_timing_and_passes() {
     for field in ["sched_fifo", "mlock", "mlock_future"] {
         assert!(g[field].is_boolean(), "granted.{field}: {g}");
     }
-    for field in ["priority", "cpu", "controller_cpu"] {
+    for field in ["priority", "cpu", "controller_cpu", "controller_priority"] {
         assert!(
             g[field].is_null() || g[field].is_u64(),
             "granted.{field}: {g}"
@@ -99,6 +99,10 @@ fn a_two_second_real_time_run_reports_its_timing_and_passes() {
         "{rt}"
     );
     assert!(g["mlock"] == true || refused.contains(&"mlock"), "{rt}");
+    assert!(
+        g["controller_priority"] == 70 || refused.contains(&"controller_sched_fifo"),
+        "{rt}"
+    );
     assert_eq!(num(&rt["spin_us"]), 200.0);
     assert_percentiles(&rt["cycle_lateness_us"], 1000);
     assert_percentiles(&rt["plant_step_us"], 1000);
@@ -159,6 +163,8 @@ fn refused_requests_are_reported_with_their_errno_and_the_run_goes_on() {
             "4000",
             "--controller-cpu",
             "none",
+            "--controller-rt-priority",
+            "none",
             "--no-mlock",
             "--spin-us",
             "50",
@@ -169,6 +175,7 @@ fn refused_requests_are_reported_with_their_errno_and_the_run_goes_on() {
     let rt = report(&out)["realtime"].clone();
     assert_eq!(rt["granted"]["sched_fifo"], false);
     assert!(rt["granted"]["cpu"].is_null() && rt["granted"]["controller_cpu"].is_null());
+    assert!(rt["granted"]["controller_priority"].is_null());
     assert_eq!(rt["granted"]["mlock"], false);
     assert_eq!(num(&rt["spin_us"]), 50.0);
     let refused = rt["refused"].as_array().unwrap();

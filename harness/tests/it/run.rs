@@ -376,3 +376,39 @@ fn an_unknown_mode_is_invalid_input() {
         d.stderr
     );
 }
+
+/// Runs a shipped scenario for `duration` s with the reference controller; its report.
+fn shipped_run(tmp: &std::path::Path, scenario: &str, duration: &str) -> serde_json::Value {
+    let out = tmp.join(scenario);
+    let sc = workspace().join(format!("fixtures/scenarios/{scenario}.toml"));
+    let d = run_for(
+        &[
+            "run",
+            sc.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--duration",
+            duration,
+        ],
+        T,
+    );
+    assert_eq!(d.code, Some(0), "{scenario}: {}\n{}", d.stdout, d.stderr);
+    report(&out)
+}
+
+#[test]
+fn soil_digging_through_the_plant_loads_the_excavators_arm() {
+    // The same dig cycle with and without the soil (a plant override, no new harness
+    // input): cutting soil while the arm pulls in shows as a larger arm tracking error.
+    common::ensure_bench_controller();
+    let tmp = tempfile::tempdir().unwrap();
+    let air = shipped_run(tmp.path(), "excavator_dig", "2.5");
+    let soil = shipped_run(tmp.path(), "excavator_soil", "2.5");
+    let arm = |r: &serde_json::Value| f(&r["cylinders"]["arm"]["max_abs_error_mm"]);
+    assert!(
+        arm(&soil) > 1.2 * arm(&air),
+        "arm max |e|: {} mm with soil, {} mm without",
+        arm(&soil),
+        arm(&air)
+    );
+}
