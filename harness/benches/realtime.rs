@@ -11,13 +11,14 @@
 //! cargo bench -p harness --bench realtime           # HIL_RT_BENCH_S=N (default 60)
 //! ```
 //!
-//! `HIL_RT_BENCH_SPIN_US=N` sets the spin window (default 200); `HIL_RT_BENCH_CTRL_FIFO=N`
-//! runs the controller under `chrt -f N` (`SCHED_FIFO` for the controller too, as on a
-//! bench where it has a real-time core of its own).
+//! `HIL_RT_BENCH_SPIN_US=N` sets the spin window (default 200); the runner puts the
+//! controller under `SCHED_FIFO` 70 by default (`--controller-rt-priority`);
+//! `HIL_RT_BENCH_CTRL_FIFO=N` starts it under `chrt -f N` instead (the same, from outside).
 //!
 //! Cases, each through [`harness::runner::run_with`] exactly as `hil run --mode realtime`
-//! calls it, with the default real-time requests (`SCHED_FIFO` 80, the harness on the
-//! last CPU, the controller on the one before, memory locked, 200 µs spin):
+//! calls it, with the default real-time requests (`SCHED_FIFO` 80 for the harness and 70
+//! for the controller, the harness on the last CPU, the controller on the one before,
+//! memory locked, 200 µs spin):
 //!
 //! * `idle`: nothing else running (as far as this benchmark can tell);
 //! * `cpu hog`: a busy-loop process (this binary re-executed with `--hog CPU`) pinned to
@@ -131,7 +132,7 @@ fn print(case: &str, r: &Report) {
     println!(
         "{case:<8} {:>6} ticks  misses {:>4}  late cmds {:>3}  lateness p50/p99/p99.9/max {:>6.1}/{:>6.1}/{:>7.1}/{:>7.1} us  \
          ctrl latency p50/p99/max {:>5.0}/{:>5.0}/{:>6.0} us  plant step p99 {:>5.1} us, overruns {}  \
-         [fifo {} cpu {:?} ctrl cpu {:?} mlock {}] verdict {}",
+         [fifo {} cpu {:?} ctrl cpu {:?} ctrl fifo {:?} mlock {}] verdict {}",
         l.samples,
         r.can.deadline_misses,
         rt.late_commands,
@@ -149,6 +150,7 @@ fn print(case: &str, r: &Report) {
             .map_or("no".into(), |p| p.to_string()),
         g.cpu,
         g.controller_cpu,
+        g.controller_priority,
         g.mlock,
         r.verdict.as_str(),
     );
