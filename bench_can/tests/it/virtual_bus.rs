@@ -89,6 +89,12 @@ fn two_buses_with_different_names_are_isolated() {
     let mut a1 = Client::connect(&n1).unwrap();
     let mut r1 = Client::connect(&n1).unwrap();
     let mut r2 = Client::connect(&n2).unwrap();
+    // A participant joins when its broker accepts it, which can be after a frame sent in
+    // the same round (as a SocketCAN socket opened during a send may miss it): a round
+    // trip to each broker first, so that both receivers are on their bus. (Without it
+    // this test failed about once in a few hundred runs.)
+    r1.stats().unwrap();
+    r2.stats().unwrap();
     a1.send(&data_frame(0x10, &[1])).unwrap();
     assert!(r1.recv_timeout(Duration::from_secs(2)).unwrap().is_some());
     assert!(
