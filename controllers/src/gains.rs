@@ -18,7 +18,9 @@
 //! k1 = 456.0
 //! k2 = 158.0
 //! # optional
+//! ki = 0.0                   # 1/s^2, integral action (crate::smbc); absent = 0, the paper's law
 //! boundary_layer = 0.5       # m/s^2; absent = the paper's sgn(s)
+//! observer_channel = "acceleration"   # nndo-smbc only: or "velocity" (crate::nndo)
 //! g3_floor_fraction = 0.05
 //! output_limit = 10.0
 //!
@@ -50,7 +52,7 @@ use crate::Controller;
 use crate::model::PlantModel;
 use crate::nndo::{NndoSmbc, NndoSmbcParams, ObserverParams};
 use crate::pid::{AntiWindup, DerivativeOn, Pid, PidParams};
-use crate::smbc::{Smbc, SmbcParams};
+use crate::smbc::{EstimateChannel, Smbc, SmbcParams};
 
 /// A bad gains file or parameter value.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -430,7 +432,17 @@ impl Gains {
             Algorithm::Pid => Self::Pid(Self::read_pid(&mut r)?),
             Algorithm::Smbc => Self::Smbc(Self::read_smbc(&mut r)?),
             Algorithm::NndoSmbc => {
-                let smbc = Self::read_smbc(&mut r)?;
+                let mut smbc = Self::read_smbc(&mut r)?;
+                if let Some(name) = r.string("observer_channel")? {
+                    smbc.estimate_channel =
+                        EstimateChannel::from_name(name).ok_or_else(|| GainsError::Field {
+                            source_name: String::new(),
+                            field: "observer_channel".into(),
+                            reason: format!(
+                                "unknown channel `{name}` (valid: acceleration, velocity)"
+                            ),
+                        })?;
+                }
                 let observer: ObserverParams = r.section("observer")?;
                 observer.validate()?;
                 Self::NndoSmbc(NndoSmbcParams { smbc, observer })
@@ -497,6 +509,8 @@ impl Gains {
             eta: r.gain("eta")?,
             k1: r.gain("k1")?,
             k2: r.gain("k2")?,
+            ki: r.number("ki")?.unwrap_or(d.ki),
+            estimate_channel: d.estimate_channel,
             boundary_layer: r.number("boundary_layer")?,
             g3_floor_fraction: r
                 .number("g3_floor_fraction")?
@@ -533,6 +547,7 @@ impl Gains {
                 "eta" => Some(p.eta),
                 "k1" => Some(p.k1),
                 "k2" => Some(p.k2),
+                "ki" => Some(p.ki),
                 _ => None,
             },
         };
@@ -582,6 +597,7 @@ impl Gains {
                     "eta" => p.eta = value,
                     "k1" => p.k1 = value,
                     "k2" => p.k2 = value,
+                    "ki" => p.ki = value,
                     _ => return Err(unknown(algo)),
                 }
                 p.validate()
@@ -601,6 +617,7 @@ impl Gains {
                 ("eta", p.eta),
                 ("k1", p.k1),
                 ("k2", p.k2),
+                ("ki", p.ki),
                 ("g3_floor_fraction", p.g3_floor_fraction),
                 ("output_limit", p.output_limit),
             ] {
@@ -646,11 +663,64 @@ impl Gains {
             Self::NndoSmbc(p) => {
                 smbc(&mut t, &p.smbc);
                 t.insert(
+                    "observer_channel".into(),
+                    p.smbc.estimate_channel.name().into(),
+                );
+                t.insert(
                     "observer".into(),
                     Value::try_from(p.observer).expect("observer serialises"),
                 );
             }
         }
         toml::to_string(&t).expect("a table serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SMBC: &str = "c = 1.0\nh = 150.0\neta = 4.0\nk1 = 1000.0\nk2 = 12.0\n";
+
+    #[test]
+    fn integral_gain_and_observer_channel_are_read_and_written_back() {
+        let text = format!(
+            "algorithm = \"nndo-smbc\"\n{SMBC}ki = 850.0\nobserver_channel = \"velocity\"\n"
+        );
+        let g = Gains::from_toml_str(&text, "g.toml").unwrap();
+        let Gains::NndoSmbc(p) = &g else {
+            panic!("{g:?}")
+        };
+        assert_eq!(p.smbc.ki, 850.0);
+        assert_eq!(p.smbc.estimate_channel, EstimateChannel::Velocity);
+        assert_eq!(g.get("ki").unwrap(), 850.0);
+        let back = Gains::from_toml_str(&g.to_toml_string(), "back.toml").unwrap();
+        assert_eq!(back, g);
+        // Absent: the paper's law and observer.
+        let paper =
+            Gains::from_toml_str(&format!("algorithm = \"nndo-smbc\"\n{SMBC}"), "p").unwrap();
+        let Gains::NndoSmbc(p) = &paper else { panic!() };
+        assert_eq!(p.smbc.ki, 0.0);
+        assert_eq!(p.smbc.estimate_channel, EstimateChannel::Acceleration);
+    }
+
+    #[test]
+    fn bad_integral_gain_or_channel_is_refused_with_its_field() {
+        let neg = format!("algorithm = \"smbc\"\n{SMBC}ki = -1.0\n");
+        let e = Gains::from_toml_str(&neg, "g.toml").unwrap_err();
+        assert_eq!(e.field(), Some("ki"), "{e}");
+        assert!(e.to_string().starts_with("g.toml: "), "{e}");
+        let bad = format!("algorithm = \"nndo-smbc\"\n{SMBC}observer_channel = \"pressure\"\n");
+        let e = Gains::from_toml_str(&bad, "g.toml").unwrap_err();
+        assert_eq!(e.field(), Some("observer_channel"), "{e}");
+        assert!(e.to_string().contains("acceleration, velocity"), "{e}");
+        // The plain SMBC has no observer: the key is unknown there.
+        let smbc = format!("algorithm = \"smbc\"\n{SMBC}observer_channel = \"velocity\"\n");
+        let e = Gains::from_toml_str(&smbc, "g.toml").unwrap_err();
+        assert_eq!(e.field(), Some("observer_channel"), "{e}");
+        let mut g = Gains::from_toml_str(&format!("algorithm = \"smbc\"\n{SMBC}"), "g").unwrap();
+        assert!(g.set("ki", f64::NAN).is_err());
+        g.set("ki", 5.0).unwrap();
+        assert_eq!(g.get("ki").unwrap(), 5.0);
     }
 }

@@ -44,7 +44,7 @@ pub use nndo::{NndoSmbc, Observer, ObserverParams};
 pub use pid::{Pid, PidParams};
 pub use pso::{Pso, PsoConfig, PsoError, PsoResult, itae, itae_uniform};
 pub use rbf::RbfNetwork;
-pub use smbc::{Smbc, SmbcParams};
+pub use smbc::{EstimateChannel, Smbc, SmbcParams};
 
 /// Full-scale amplifier input, V. Every controller saturates its command at `+-VOLTS_MAX`.
 pub const VOLTS_MAX: f64 = 10.0;

@@ -15,6 +15,29 @@
 //! u          = u_SMBC - D_hat / g3
 //! ```
 //!
+//! # Channel: where the disturbance is estimated (`observer_channel` in a gains file)
+//!
+//! * `acceleration` (default, the paper's form above): `D` on `x3' = g3 u + f + D`,
+//!   compensated by `u -= D_hat/g3`.
+//! * `velocity`: the same observer on `x2' = x3 + D` ([`Observer::step_velocity`]):
+//!
+//!   ```text
+//!   mu'  = -w mu + w x2 + x3 + D_hat,   tau = x2 - mu   =>   tau' = -w tau + D - D_hat
+//!   ```
+//!
+//!   with the same network, adaptive law and projection, and the backstepping run on the
+//!   corrected acceleration `x3 + D_hat` ([`Smbc::law_with_velocity_disturbance`]).
+//!   Why: `x3 = (A1 P1 - A2 P2)/m` is computed from the measured pressures, and a force on
+//!   the rod (load, friction, weight) acts on `x2' = x3 - F/m`, not on `x3'`. The paper's
+//!   law differentiates along `x2' = x3`, so such a force biases `a1''` by `-k1 F/m` and
+//!   leaves a steady position offset that the `x3`-channel observer cannot see (see
+//!   [`crate::smbc`], "Integral action"). On this channel the estimate enters where the
+//!   disturbance does. The channel has no valve in it (pure mechanics), so the observer
+//!   may be faster than the 3 Hz valve; it should stay below the hydraulic mode (~30 Hz),
+//!   whose pressure ringing the 20 % mass mismatch lets into `D`. `hil paper` uses this
+//!   channel with `wn = 80 rad/s, zeta = 1` (`w = 160`, `lambda = 1224`;
+//!   `fixtures/gains/nndo_smbc_bench.toml`, docs/paper.md).
+//!
 //! # Discretisation
 //!
 //! `tau` is propagated directly, by the exact solution of `tau' = -w tau + x3' - q` over one
@@ -79,7 +102,7 @@ use serde::{Deserialize, Serialize};
 use crate::gains::{GainsError, check_positive};
 use crate::model::{FlowBranch, ModelTerms};
 use crate::rbf::RbfNetwork;
-use crate::smbc::{ChainState, Smbc, SmbcParams};
+use crate::smbc::{ChainState, EstimateChannel, Smbc, SmbcParams};
 use crate::{
     Command, Controller, Diagnostics, Measurement, ObserverDiagnostics, Reference, check_inputs,
 };
@@ -168,6 +191,7 @@ pub struct Observer {
 /// What the observer holds from the previous sample.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Held {
+    x2: f64,
     x3: f64,
     f: f64,
     g3: f64,
@@ -211,15 +235,51 @@ impl Observer {
     /// model terms measured now (`x3`, `f`, `g3`), `input = [e, e', e'']`. Call
     /// [`Observer::commit`] with the applied command afterwards.
     pub fn step(&mut self, dt: f64, terms: &ModelTerms, input: [f64; 3]) -> ObserverStep {
-        self.net.activations(&input, &mut self.phi);
-        let mut projected = false;
-        if let Some(prev) = self.last {
-            let w = self.params.bandwidth;
-            let a = (-w * dt).exp();
-            // q over the last period: u and D_hat held, f and g3 trapezoidal.
+        // q over the last period: u and D_hat held, f and g3 trapezoidal.
+        let rate = self.last.map(|prev| {
             let g3_now = terms.g3(FlowBranch::of(prev.u));
             let q = 0.5 * (prev.f + terms.f) + 0.5 * (prev.g3 + g3_now) * prev.u + prev.d_hat;
-            self.tau = a * self.tau + (1.0 - a) / w * ((terms.x3 - prev.x3) / dt - q);
+            (terms.x3 - prev.x3) / dt - q
+        });
+        self.advance(dt, rate, terms, 0.0, input)
+    }
+
+    /// The same observer on the velocity channel `x2' = x3 + D` (a load force `F` enters
+    /// there as `D = -F/m`): `tau = x2 - mu`, `mu' = -w mu + w x2 + x3 + D_hat`, so
+    /// `tau' = -w tau + D - D_hat`, discretised as [`Observer::step`] with `x3`
+    /// trapezoidal between the samples and `D_hat` held. `x2` is the measured velocity (m/s),
+    /// `terms.x3` the model's hydraulic acceleration. No [`Observer::commit`] is needed (the
+    /// valve command does not enter this channel); calling it is harmless.
+    pub fn step_velocity(
+        &mut self,
+        dt: f64,
+        x2: f64,
+        terms: &ModelTerms,
+        input: [f64; 3],
+    ) -> ObserverStep {
+        let rate = self.last.map(|prev| {
+            let q = 0.5 * (prev.x3 + terms.x3) + prev.d_hat;
+            (x2 - prev.x2) / dt - q
+        });
+        self.advance(dt, rate, terms, x2, input)
+    }
+
+    /// One observer sample: `rate` is `y' - q` over the last period (the channel's measured
+    /// rate minus its known part and the held estimate), `None` on the first sample.
+    fn advance(
+        &mut self,
+        dt: f64,
+        rate: Option<f64>,
+        terms: &ModelTerms,
+        x2: f64,
+        input: [f64; 3],
+    ) -> ObserverStep {
+        self.net.activations(&input, &mut self.phi);
+        let mut projected = false;
+        if let Some(rate) = rate {
+            let w = self.params.bandwidth;
+            let a = (-w * dt).exp();
+            self.tau = a * self.tau + (1.0 - a) / w * rate;
             let k = self.params.adaptation_rate * dt * self.tau;
             for (t, p) in self.theta.iter_mut().zip(&self.phi) {
                 *t += k * p;
@@ -233,6 +293,7 @@ impl Observer {
         }
         let d_hat = RbfNetwork::output(&self.theta, &self.phi);
         self.last = Some(Held {
+            x2,
             x3: terms.x3,
             f: terms.f,
             g3: 0.0,
@@ -322,10 +383,23 @@ impl NndoSmbc {
         terms: &ModelTerms,
         r: &Reference,
     ) -> Command {
-        let law = self.smbc.law(x, terms.f, r);
-        let input = [law.e1, x.x2 - r.vel, x.x3 - r.acc];
-        let obs = self.observer.step(dt, terms, input);
-        let out = self.smbc.command(&law, terms, obs.d_hat);
+        let input = [x.x1 - r.pos, x.x2 - r.vel, x.x3 - r.acc];
+        let (law, obs, out) = match self.smbc.params().estimate_channel {
+            EstimateChannel::Acceleration => {
+                let law = self.smbc.law(x, terms.f, r);
+                let obs = self.observer.step(dt, terms, input);
+                let out = self.smbc.command(&law, terms, obs.d_hat);
+                (law, obs, out)
+            }
+            EstimateChannel::Velocity => {
+                let obs = self.observer.step_velocity(dt, x.x2, terms, input);
+                let law = self
+                    .smbc
+                    .law_with_velocity_disturbance(x, terms.f, r, obs.d_hat);
+                let out = self.smbc.command(&law, terms, 0.0);
+                (law, obs, out)
+            }
+        };
         self.observer.commit(out.volts);
         Command {
             volts: out.volts,
@@ -358,11 +432,15 @@ impl Controller for NndoSmbc {
             return Command::refused(fault);
         }
         let (x, terms) = self.smbc.measure(measurement);
-        self.update_chain(dt, &x, &terms, reference)
+        let c = self.update_chain(dt, &x, &terms, reference);
+        self.smbc
+            .integrate(dt, c.diagnostics.tracking_error, c.volts, c.saturated);
+        c
     }
 
     fn reset(&mut self) {
         self.observer.reset();
+        self.smbc.reset();
     }
 }
 
@@ -393,5 +471,134 @@ mod tests {
         // tau(t) = D/w (1 - exp(-w t)) with t = 499 dt ~ 1 s.
         let t = 499.0 * dt;
         assert!((tau - d / w * (1.0 - (-w * t).exp())).abs() < 1e-9, "{tau}");
+    }
+
+    #[test]
+    fn velocity_tau_filter_matches_the_exact_solution() {
+        // Open loop on x2' = x3 + D with x3 = 0: tau' = -w tau + D (no adaptation).
+        let mut obs = Observer::new(ObserverParams {
+            adaptation_rate: 1e-12,
+            ..ObserverParams::default()
+        })
+        .unwrap();
+        let (d, dt, w) = (3.0, 0.002, 80.0);
+        let mut x2 = 0.0;
+        let mut tau = 0.0;
+        for _ in 0..500 {
+            tau = obs
+                .step_velocity(dt, x2, &ModelTerms::default(), [0.0; 3])
+                .tau;
+            x2 += d * dt;
+        }
+        let t = 499.0 * dt;
+        assert!((tau - d / w * (1.0 - (-w * t).exp())).abs() < 1e-9, "{tau}");
+    }
+
+    fn rms(v: impl Iterator<Item = f64>) -> f64 {
+        let (sum, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x * x, n + 1));
+        (sum / n as f64).sqrt()
+    }
+
+    /// Closed loop on the ideal chain with a velocity-channel `d2(t)`: returns per sample
+    /// `(t, e1, d2 - D_hat, tau, |theta|)`.
+    fn velocity_loop(
+        observer: ObserverParams,
+        ki: f64,
+        d2: &dyn Fn(f64) -> f64,
+    ) -> Vec<(f64, f64, f64, f64, f64)> {
+        let mut ctrl = NndoSmbc::new(NndoSmbcParams {
+            smbc: SmbcParams {
+                estimate_channel: EstimateChannel::Velocity,
+                ..crate::smbc::tests::moderate(ki)
+            },
+            observer,
+        })
+        .unwrap();
+        let r = Reference::hold(0.0);
+        let log = crate::smbc::tests::simulate_velocity_disturbance(
+            100.0,
+            0.002,
+            6.0,
+            d2,
+            &mut |dt, x, terms| {
+                let c = ctrl.update_chain(dt, x, terms, &r);
+                ctrl.smbc
+                    .integrate(dt, c.diagnostics.tracking_error, c.volts, c.saturated);
+                c
+            },
+        );
+        log.iter()
+            .map(|(t, x, c)| {
+                let o = c.diagnostics.observer.unwrap();
+                (*t, x.x1, d2(*t) - o.d_hat, o.tau, o.theta_norm)
+            })
+            .collect()
+    }
+
+    fn window(
+        log: &[(f64, f64, f64, f64, f64)],
+        from: f64,
+        to: f64,
+        f: impl Fn(&(f64, f64, f64, f64, f64)) -> f64,
+    ) -> f64 {
+        rms(log.iter().filter(|s| s.0 >= from && s.0 < to).map(f))
+    }
+
+    #[test]
+    fn velocity_observer_converges_to_a_constant_disturbance() {
+        // A 1.5 kN load on a 1 t mass: d2 = -1.5 m/s^2, estimated where it enters.
+        let d2 = -1.5;
+        let obs = ObserverParams::default();
+        let log = velocity_loop(obs, 0.0, &|_| d2);
+        let first = window(&log, 0.0, 1.0, |s| s.2);
+        let last = window(&log, 5.0, 6.0, |s| s.2);
+        assert!(last < 1e-3 * first, "D - D_hat: {last} vs {first}");
+        let tau_first = window(&log, 0.0, 1.0, |s| s.3);
+        let tau_last = window(&log, 5.0, 6.0, |s| s.3);
+        assert!(
+            tau_last < 1e-3 * tau_first,
+            "tau: {tau_last} vs {tau_first}"
+        );
+        assert!(log.iter().all(|s| s.4 <= obs.theta_max));
+        // The estimate removes the steady offset without any integral action: the
+        // paper's law alone settles at (c + k1 + k2 + h) d2 / (k1 + h (c k1 + k1 k2 + 1)).
+        let offset = (1.0 + 5.0 + 5.0 + 20.0) * d2 / (5.0 + 20.0 * (5.0 + 25.0 + 1.0));
+        let e_last = window(&log, 5.0, 6.0, |s| s.1);
+        assert!(e_last < 1e-3 * offset.abs(), "{e_last} vs {offset}");
+    }
+
+    #[test]
+    fn velocity_observer_tracks_a_sinusoidal_disturbance() {
+        // The comparison cases' load shape: 1 +- 1 kN at 1 Hz on 1 t. With wn = 40 rad/s,
+        // zeta = 1 the residual at 6.3 rad/s is about 2 zeta w/wn = 31 %.
+        let d2 = |t: f64| -1.0 - (2.0 * std::f64::consts::PI * t).sin();
+        let obs = ObserverParams::default();
+        let log = velocity_loop(obs, 0.0, &d2);
+        let first = window(&log, 0.0, 1.0, |s| s.2);
+        let last = window(&log, 5.0, 6.0, |s| s.2);
+        let amplitude = std::f64::consts::FRAC_1_SQRT_2; // RMS of the sine part
+        assert!(last < 0.4 * amplitude, "{last}");
+        // Against no estimate at all (D_hat = 0: the residual is d2 itself).
+        let unestimated = window(&log, 5.0, 6.0, |s| d2(s.0));
+        assert!(last < 0.25 * unestimated, "{last} vs {unestimated}");
+        assert!(last < first, "{last} vs {first}");
+        assert!(log.iter().all(|s| s.4 <= obs.theta_max));
+        // And the tracking error is far below the paper's law without the estimate.
+        let mut plain = Smbc::new(crate::smbc::tests::moderate(0.0)).unwrap();
+        let r = Reference::hold(0.0);
+        let without = crate::smbc::tests::simulate_velocity_disturbance(
+            100.0,
+            0.002,
+            6.0,
+            &d2,
+            &mut |dt, x, terms| {
+                let c = plain.update_chain(x, terms, &r);
+                plain.integrate(dt, c.diagnostics.tracking_error, c.volts, c.saturated);
+                c
+            },
+        );
+        let e_without = rms(without.iter().filter(|s| s.0 >= 5.0).map(|s| s.1.x1));
+        let e_with = window(&log, 5.0, 6.0, |s| s.1);
+        assert!(e_with < 0.5 * e_without, "{e_with} vs {e_without}");
     }
 }

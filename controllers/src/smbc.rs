@@ -34,6 +34,42 @@
 //! (`e1' = e2 - k1 e1`, `e2' = s - (c + k2) e2 - e1`) the cross terms cancel:
 //! `V' = -k1 e1^2 - (c + k2) e2^2 - h s^2 - eta |s| + d s`, negative for `|d| < eta`.
 //!
+//! # Integral action (optional, `ki`; off by default = the paper's law)
+//!
+//! The paper's law has no integrator: a constant mismatch between the model's `x2' = x3`
+//! and the plant's (the load, friction and weight act on `x2' = x3 - F/m`, not on `x3`)
+//! biases `a1'' = -k1 (x3 - yd'') + ...` by `-k1 F/m`, and the loop settles where
+//! `h s` balances it. For a set-point with `x2' = x3 + d2` (`d2 = -F/m`), `u = 0`, `f = 0`
+//! at rest (`x3 = -d2`) the numerator vanishes at
+//! `e1 = (c + k1 + k2 + h) d2 / (k1 + h (c k1 + k1 k2 + 1))`, about
+//! `(k1/h + 1) d2 / (k1 k2 + c k1 + 1)` for large gains (1.1 mm on the paper's ramp on
+//! bench_cylinder).
+//! The standard cure in the backstepping literature is an integral of the tracking error
+//! in the first virtual control: with `e0 = integral of e1 dt`,
+//!
+//! ```text
+//! a1   = -k1 e1 - ki e0 + yd'
+//! a1'  = -k1 e1' - ki e1 + yd''
+//! a1'' = -k1 (x3 - yd'') - ki e1' + yd'''
+//! ```
+//!
+//! and everything else unchanged. With `V = ki e0^2/2 + (e1^2 + e2^2 + s^2)/2` the new cross
+//! term cancels (`e1' = e2 - k1 e1 - ki e0`, so `ki e0 e1 + e1 e1' = e1 e2 - k1 e1^2`) and
+//! `V'` is the same as above: the proof carries over, and any equilibrium has `e1 = 0`.
+//! `e0` is advanced by [`Controller::update`] (forward Euler, after the command is
+//! computed); [`Smbc::update_chain`] evaluates the law at the current `e0` without
+//! advancing it. Anti-windup: conditional integration, as the PID ([`crate::pid`]): the
+//! sample is not integrated when the output is saturated and `e1` would push it further
+//! into the limit.
+//!
+//! # Where an external disturbance estimate enters ([`EstimateChannel`])
+//!
+//! [`Smbc::command`] subtracts an `x3`-channel estimate `D_hat` (the paper's NNDO,
+//! `u -= D_hat/g3`). [`Smbc::law_with_velocity_disturbance`] takes instead an estimate of
+//! `d2` in `x2' = x3 + d2` (the channel where a load force enters) and runs the law on the
+//! corrected acceleration `x3 + d2_hat`, which removes the bias described above at its
+//! source (see [`crate::nndo`]).
+//!
 //! # Parameters
 //!
 //! Defaults: `c = 1, h = 150, eta = 4` (Table 2), `k1 = 456, k2 = 158` (the paper's PSO
@@ -85,6 +121,11 @@ pub struct SmbcParams {
     pub k1: f64,
     /// Second backstepping gain `k2`, 1/s.
     pub k2: f64,
+    /// Integral gain `ki` on the tracking error in the first virtual control, 1/s^2;
+    /// 0 = the paper's law (see the [module docs](self)).
+    pub ki: f64,
+    /// Where an observer's estimate enters this law (used by [`crate::NndoSmbc`] only).
+    pub estimate_channel: EstimateChannel,
     /// Boundary-layer width `phi`, m/s^2; `None` = the paper's `sgn(s)`.
     pub boundary_layer: Option<f64>,
     /// The `g3` floor as a fraction of [`PlantModel::g3_nominal`].
@@ -103,6 +144,8 @@ impl Default for SmbcParams {
             eta: 4.0,
             k1: 456.0,
             k2: 158.0,
+            ki: 0.0,
+            estimate_channel: EstimateChannel::Acceleration,
             boundary_layer: None,
             g3_floor_fraction: 0.05,
             output_limit: VOLTS_MAX,
@@ -119,12 +162,43 @@ impl SmbcParams {
         check_non_negative("eta", self.eta)?;
         check_non_negative("k1", self.k1)?;
         check_non_negative("k2", self.k2)?;
+        check_non_negative("ki", self.ki)?;
         if let Some(phi) = self.boundary_layer {
             check_positive("boundary_layer", phi)?;
         }
         check_positive("g3_floor_fraction", self.g3_floor_fraction)?;
         check_positive("output_limit", self.output_limit)?;
         self.model.validate()
+    }
+}
+
+/// Which state equation an observer's disturbance estimate belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum EstimateChannel {
+    /// `x3' = g3 u + f + D`: the paper's NNDO, compensated by `u -= D_hat/g3`.
+    #[default]
+    Acceleration,
+    /// `x2' = x3 + D`: where a load force, friction and weight enter (`D = -F/m`);
+    /// compensated by running the backstepping on `x3 + D_hat`.
+    Velocity,
+}
+
+impl EstimateChannel {
+    /// The gains-file name: `acceleration` or `velocity`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Acceleration => "acceleration",
+            Self::Velocity => "velocity",
+        }
+    }
+
+    /// Parses [`EstimateChannel::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "acceleration" => Some(Self::Acceleration),
+            "velocity" => Some(Self::Velocity),
+            _ => None,
+        }
     }
 }
 
@@ -179,12 +253,14 @@ pub struct SmbcOutput {
     pub u_comp: f64,
 }
 
-/// The sliding-mode backstepping controller. Stateless: each update depends on the
-/// current sample only. See the [module docs](self).
+/// The sliding-mode backstepping controller. Its only state is the integral `e0` of the
+/// optional integral action (none with the paper's `ki = 0`). See the [module docs](self).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Smbc {
     params: SmbcParams,
     g3_floor: f64,
+    /// `e0`, the integral of `e1`, m s (stays 0 when `ki = 0`).
+    integral: f64,
 }
 
 impl Smbc {
@@ -194,6 +270,7 @@ impl Smbc {
         Ok(Self {
             g3_floor: params.g3_floor_fraction * params.model.g3_nominal(),
             params,
+            integral: 0.0,
         })
     }
 
@@ -205,6 +282,40 @@ impl Smbc {
     /// The divisor floor, m/s^3 per V.
     pub fn g3_floor(&self) -> f64 {
         self.g3_floor
+    }
+
+    /// The integral `e0` of the tracking error, m s.
+    pub fn integral(&self) -> f64 {
+        self.integral
+    }
+
+    /// Advances `e0` by `e1 dt` after a command `volts` was applied, unless the output is
+    /// saturated and integrating `e1` would push it further into the limit (a positive
+    /// `e1` lowers `a1`, i.e. pushes the command negative). No-op when `ki = 0`.
+    pub fn integrate(&mut self, dt: f64, e1: f64, volts: f64, saturated: bool) {
+        if self.params.ki == 0.0 {
+            return;
+        }
+        let winds_up = saturated && volts * e1 < 0.0;
+        if !winds_up {
+            self.integral += e1 * dt;
+        }
+    }
+
+    /// The law evaluated on `x3 + d2_hat`: `d2_hat` is an estimate of `d2` in
+    /// `x2' = x3 + d2` ([`EstimateChannel::Velocity`]), m/s^2.
+    pub fn law_with_velocity_disturbance(
+        &self,
+        x: &ChainState,
+        f: f64,
+        r: &Reference,
+        d2_hat: f64,
+    ) -> SmbcLaw {
+        let corrected = ChainState {
+            x3: x.x3 + d2_hat,
+            ..*x
+        };
+        self.law(&corrected, f, r)
     }
 
     /// `sgn(s)`, or `sat(s/phi)` with a boundary layer.
@@ -220,18 +331,25 @@ impl Smbc {
     /// The backstepping errors and numerators for a state, the drift `f` and a reference.
     pub fn law(&self, x: &ChainState, f: f64, r: &Reference) -> SmbcLaw {
         let SmbcParams {
-            c, h, eta, k1, k2, ..
+            c,
+            h,
+            eta,
+            k1,
+            k2,
+            ki,
+            ..
         } = self.params;
+        let e0 = self.integral;
         let e1 = x.x1 - r.pos;
-        let a1 = -k1 * e1 + r.vel;
+        let a1 = -k1 * e1 - ki * e0 + r.vel;
         let e2 = x.x2 - a1;
         let e1_dot = x.x2 - r.vel;
-        let a1_dot = -k1 * e1_dot + r.acc;
+        let a1_dot = -k1 * e1_dot - ki * e1 + r.acc;
         let a2 = -k2 * e2 - e1 + a1_dot;
         let e3 = x.x3 - a2;
         let s = c * e2 + e3;
         let e2_dot = x.x3 - a1_dot;
-        let a1_ddot = -k1 * (x.x3 - r.acc) + r.jerk;
+        let a1_ddot = -k1 * (x.x3 - r.acc) - ki * e1_dot + r.jerk;
         let a2_dot = -k2 * e2_dot - e1_dot + a1_ddot;
         let n_eq = -c * (e3 - k2 * e2 - e1) - e2 - f + a2_dot - h * s;
         let n_vss = -eta * self.switching(s);
@@ -330,15 +448,173 @@ impl Controller for Smbc {
             return Command::refused(fault);
         }
         let (x, terms) = self.measure(measurement);
-        self.update_chain(&x, &terms, reference)
+        let c = self.update_chain(&x, &terms, reference);
+        self.integrate(dt, c.diagnostics.tracking_error, c.volts, c.saturated);
+        c
     }
 
-    fn reset(&mut self) {}
+    fn reset(&mut self) {
+        self.integral = 0.0;
+    }
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
+
+    /// The ideal chain with a velocity-channel disturbance, `x1' = x2`,
+    /// `x2' = x3 + d2(t)`, `x3' = g3 u` (`f = 0`), sampled every `dt` (the command held,
+    /// integrated in 10 Euler substeps). `control` gets the period, the states and the
+    /// model terms (`g3` on both branches, `f = 0`, the true `x3`) and returns the volts.
+    pub(crate) fn simulate_velocity_disturbance(
+        g3: f64,
+        dt: f64,
+        duration: f64,
+        d2: &dyn Fn(f64) -> f64,
+        control: &mut dyn FnMut(f64, &ChainState, &ModelTerms) -> Command,
+    ) -> Vec<(f64, ChainState, Command)> {
+        let mut x = ChainState::default();
+        let mut out = Vec::new();
+        let n = (duration / dt).round() as usize;
+        for k in 0..n {
+            let t = k as f64 * dt;
+            let terms = ModelTerms {
+                g3_extend: g3,
+                g3_retract: g3,
+                f: 0.0,
+                x3: x.x3,
+            };
+            let c = control(dt, &x, &terms);
+            let u = c.volts;
+            out.push((t, x, c));
+            let h = dt / 10.0;
+            for i in 0..10 {
+                let ti = t + i as f64 * h;
+                let dx1 = x.x2;
+                let dx2 = x.x3 + d2(ti);
+                let dx3 = g3 * u;
+                x.x1 += dx1 * h;
+                x.x2 += dx2 * h;
+                x.x3 += dx3 * h;
+            }
+        }
+        out
+    }
+
+    /// Moderate gains for the ideal-chain tests (well inside the Euler stability region).
+    pub(crate) fn moderate(ki: f64) -> SmbcParams {
+        SmbcParams {
+            c: 1.0,
+            h: 20.0,
+            eta: 0.0,
+            k1: 5.0,
+            k2: 5.0,
+            ki,
+            ..SmbcParams::default()
+        }
+    }
+
+    #[test]
+    fn integral_law_matches_a_hand_computed_step() {
+        let mut smbc = Smbc::new(SmbcParams {
+            c: 2.0,
+            h: 10.0,
+            eta: 1.0,
+            k1: 3.0,
+            k2: 5.0,
+            ki: 4.0,
+            ..SmbcParams::default()
+        })
+        .unwrap();
+        // e0 = 0.1 m * 5 s = 0.5 m s (not saturated, so it integrates).
+        smbc.integrate(5.0, 0.1, 0.0, false);
+        assert!((smbc.integral() - 0.5).abs() < 1e-15);
+        let x = ChainState {
+            x1: 0.1,
+            x2: 0.2,
+            x3: 0.3,
+        };
+        let r = Reference {
+            pos: 0.0,
+            vel: 0.05,
+            acc: 0.01,
+            jerk: 0.0,
+        };
+        let law = smbc.law(&x, -5.0, &r);
+        // By hand: e1 = 0.1; a1 = -3(0.1) - 4(0.5) + 0.05 = -2.25; e2 = 0.2 + 2.25 = 2.45;
+        // e1' = 0.15; a1' = -3(0.15) - 4(0.1) + 0.01 = -0.84;
+        // a2 = -5(2.45) - 0.1 - 0.84 = -13.19; e3 = 0.3 + 13.19 = 13.49;
+        // s = 2(2.45) + 13.49 = 18.39; e2' = 0.3 + 0.84 = 1.14;
+        // a1'' = -3(0.3 - 0.01) - 4(0.15) + 0 = -1.47; a2' = -5(1.14) - 0.15 - 1.47 = -7.32;
+        // n_eq = -2(1.14) - 2.45 + 5 - 7.32 - 10(18.39) = -190.95; n_vss = -1 sgn(s) = -1.
+        for (got, want) in [
+            (law.e1, 0.1),
+            (law.e2, 2.45),
+            (law.e3, 13.49),
+            (law.s, 18.39),
+            (law.a1_dot, -0.84),
+            (law.a2_dot, -7.32),
+            (law.n_eq, -190.95),
+            (law.n_vss, -1.0),
+        ] {
+            assert!((got - want).abs() < 1e-9, "{got} vs {want}");
+        }
+        // Without the integral (ki = 0) the same state gives the paper's law.
+        let paper = Smbc::new(SmbcParams {
+            ki: 0.0,
+            ..*smbc.params()
+        })
+        .unwrap();
+        assert!((paper.law(&x, -5.0, &r).e2 - (0.2 + 0.3 - 0.05)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn integration_stops_when_it_would_wind_up() {
+        let mut smbc = Smbc::new(moderate(1.0)).unwrap();
+        // Saturated at +10 V with e1 < 0 (the rod lags): integrating pushes further up.
+        smbc.integrate(0.1, -0.2, 10.0, true);
+        assert_eq!(smbc.integral(), 0.0);
+        // Saturated, but e1 pulls the command back: integrate.
+        smbc.integrate(0.1, 0.2, 10.0, true);
+        assert!((smbc.integral() - 0.02).abs() < 1e-15);
+        // Not saturated: always.
+        smbc.integrate(0.1, -0.2, 10.0, false);
+        assert!(smbc.integral().abs() < 1e-15);
+        smbc.reset();
+        assert_eq!(smbc.integral(), 0.0);
+        // ki = 0 (the paper's law): no state at all.
+        let mut paper = Smbc::new(moderate(0.0)).unwrap();
+        paper.integrate(0.1, 0.2, 0.0, false);
+        assert_eq!(paper.integral(), 0.0);
+    }
+
+    fn steady_error(ki: f64, d2: f64) -> f64 {
+        let mut smbc = Smbc::new(moderate(ki)).unwrap();
+        let r = Reference::hold(0.0);
+        let log = simulate_velocity_disturbance(100.0, 0.002, 30.0, &|_| d2, &mut |dt, x, t| {
+            let c = smbc.update_chain(x, t, &r);
+            smbc.integrate(dt, c.diagnostics.tracking_error, c.volts, c.saturated);
+            c
+        });
+        log.last().unwrap().1.x1
+    }
+
+    #[test]
+    fn integral_action_removes_the_offset_of_a_velocity_channel_disturbance() {
+        // The paper's law settles where h s balances the bias d2 makes in x3 and a1'':
+        // with x2 = 0, x3 = -d2, u = 0 the numerator vanishes at
+        // e1 = (c + k1 + k2 + h) d2 / (k1 + h (c k1 + k1 k2 + 1)) (module docs).
+        let d2 = -0.5;
+        let (c, h, k1, k2) = (1.0, 20.0, 5.0, 5.0);
+        let predicted = (c + k1 + k2 + h) * d2 / (k1 + h * (c * k1 + k1 * k2 + 1.0));
+        let paper = steady_error(0.0, d2);
+        assert!(
+            (paper - predicted).abs() < 1e-3 * predicted.abs(),
+            "{paper} vs {predicted}"
+        );
+        let integral = steady_error(2.0, d2);
+        assert!(integral.abs() < 1e-3 * predicted.abs(), "{integral}");
+    }
 
     fn terms(g3: f64, f: f64) -> ModelTerms {
         ModelTerms {

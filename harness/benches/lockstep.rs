@@ -27,13 +27,13 @@
 //! received, p50 of each run), and the target. A run that does not pass (deadline
 //! misses, a controller fault) makes the benchmark fail: its speed would mean nothing.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 use std::process::ExitCode;
 
 use harness::report::Verdict;
 use harness::runner::{self, RunOptions};
-use harness::scenario::{Overrides, Scenario};
-use plant_models::Registry;
 
 /// One benchmark case.
 struct Case {
@@ -66,46 +66,10 @@ struct Sample {
     latency_p50_us: f64,
 }
 
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("harness sits in the workspace")
-        .to_path_buf()
-}
-
-/// `bench-controller` of the same build profile: beside the directory of this bench
-/// binary (`target/<profile>/deps/lockstep-*` -> `target/<profile>/bench-controller`).
-fn controller() -> Result<PathBuf, String> {
-    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-    let profile_dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .ok_or("cannot place the bench binary in a target directory")?;
-    let path = profile_dir.join("bench-controller");
-    if path.is_file() {
-        Ok(path)
-    } else {
-        Err(format!(
-            "{} not found: build it first with `cargo build --release -p controllers --bin bench-controller`",
-            path.display()
-        ))
-    }
-}
-
 fn run_once(case: &Case, controller: &Path, out: &Path) -> Result<Sample, String> {
-    let path = workspace().join(case.scenario);
-    let mut scenario = Scenario::load(&path).map_err(|e| e.to_string())?;
-    scenario
-        .apply(&Overrides {
-            duration: case.duration,
-            ..Overrides::default()
-        })
-        .map_err(|e| e.to_string())?;
     // The scenario's own command line, with this build's controller binary.
-    scenario.file.controller.command[0] = controller.display().to_string();
-    let prepared = scenario
-        .prepare(&Registry::with_builtins(), out, false)
-        .map_err(|e| e.to_string())?;
+    let scenario = common::scenario(case.scenario, case.duration, controller)?;
+    let prepared = common::prepare(scenario, out)?;
     let report = runner::run(prepared, &RunOptions::default()).map_err(|e| e.to_string())?;
     if report.verdict != Verdict::Pass || report.can.deadline_misses != 0 {
         return Err(format!(
@@ -140,13 +104,14 @@ fn main() -> ExitCode {
         .and_then(|v| v.parse().ok())
         .filter(|&n| n > 0)
         .unwrap_or(5);
-    let controller = match controller() {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("lockstep bench: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
+    let controller =
+        match common::controller("cargo build --release -p controllers --bin bench-controller") {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("lockstep bench: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
     // The figures depend on what else runs: say so beside them.
     println!(
         "lockstep bench: {} CPUs, load average {} (before the runs), {runs} runs per case",

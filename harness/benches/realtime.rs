@@ -30,39 +30,15 @@
 //! figures are reported as measured; the benchmark fails only if a run cannot be carried
 //! out or ends in a controller fault.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 use std::process::{Child, Command, ExitCode};
 
 use harness::realtime::{RealtimeOptions, sched};
 use harness::report::{Report, Verdict};
 use harness::runner::{self, RunOptions};
-use harness::scenario::{Mode, Overrides, Scenario};
-use plant_models::Registry;
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("harness sits in the workspace")
-        .to_path_buf()
-}
-
-/// `bench-controller` of the same build profile, beside the directory of this binary.
-fn controller() -> Result<PathBuf, String> {
-    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-    let path = exe
-        .parent()
-        .and_then(Path::parent)
-        .ok_or("cannot place the bench binary in a target directory")?
-        .join("bench-controller");
-    if path.is_file() {
-        Ok(path)
-    } else {
-        Err(format!(
-            "{} not found: build it first with `cargo build --release --bins`",
-            path.display()
-        ))
-    }
-}
+use harness::scenario::Mode;
 
 /// The hog: pinned to `cpu`, spinning until killed.
 fn hog(cpu: usize) -> ! {
@@ -92,25 +68,19 @@ fn run_once(
     out: &Path,
     rt: &RealtimeOptions,
 ) -> Result<Report, String> {
-    let path = workspace().join("fixtures/scenarios/bucket_step.toml");
-    let mut scenario = Scenario::load(&path).map_err(|e| e.to_string())?;
-    scenario
-        .apply(&Overrides {
-            duration: Some(seconds),
-            ..Overrides::default()
-        })
-        .map_err(|e| e.to_string())?;
+    let mut scenario = common::scenario(
+        "fixtures/scenarios/bucket_step.toml",
+        Some(seconds),
+        controller,
+    )?;
     scenario.file.mode = Mode::Realtime;
-    scenario.file.controller.command[0] = controller.display().to_string();
     if let Some(prio) = fifo {
         let cmd = &mut scenario.file.controller.command;
         for (i, a) in ["chrt", "-f", &prio.to_string()].into_iter().enumerate() {
             cmd.insert(i, a.to_string());
         }
     }
-    let prepared = scenario
-        .prepare(&Registry::with_builtins(), out, false)
-        .map_err(|e| e.to_string())?;
+    let prepared = common::prepare(scenario, out)?;
     let report =
         runner::run_with(prepared, &RunOptions::default(), rt).map_err(|e| e.to_string())?;
     if report.verdict == Verdict::Aborted {
@@ -171,7 +141,7 @@ fn main() -> ExitCode {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(60.0);
-    let controller = match controller() {
+    let controller = match common::controller("cargo build --release --bins") {
         Ok(c) => c,
         Err(e) => {
             eprintln!("realtime bench: {e}");

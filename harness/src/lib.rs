@@ -13,7 +13,9 @@
 //!   locked memory, per-tick timing.
 //! * [`supervise`] — the controller process: its own process group, output to files,
 //!   always stopped and reaped.
-//! * [`record`] — the candump log of every frame and `signals.csv`.
+//! * [`record`] — the candump log of every frame, `signals.csv`, `timing.csv`, and the
+//!   [`record::Observer`] that watches them live.
+//! * `view` (feature `rerun`) — the run as a rerun recording, live or rebuilt from its files.
 //! * [`metrics`] — the paper's tracking metrics, step metrics, latency percentiles.
 //! * [`plot`] — SVG line, scatter and histogram charts (no system fonts needed).
 //! * [`identify`] — excite a plant open loop, fit the paper's G1 and G2, compare.
@@ -40,3 +42,5 @@ pub mod runner;
 pub mod scenario;
 pub mod supervise;
 pub mod tune;
+#[cfg(feature = "rerun")]
+pub mod view;

@@ -1,4 +1,5 @@
-//! What a run leaves behind while it runs: the candump log and `signals.csv`.
+//! What a run leaves behind while it runs: the candump log, `signals.csv` and `timing.csv`,
+//! and whatever watches the run live (an [`Observer`]: the rerun viewer).
 //!
 //! Both are written as the run goes (buffered) and flushed at the end *and* on every
 //! abnormal end (controller crash, SIGINT, an internal error), so that the evidence of a
@@ -20,12 +21,42 @@
 //! dropped. The files' bytes and order are exactly what immediate writing gives; only
 //! the moment the text is made moves, bounded to a tick (or [`MAX_DEFERRED_FRAMES`]).
 
+use std::cell::RefCell;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use bench_can::Received;
 use bench_can::log::{LogError, LogWriter};
+
+use crate::report::FaultEvent;
+
+/// Watches a run as it is recorded: every frame, `signals.csv` and `timing.csv` row and
+/// event, in the order the run makes them. Called inside the tick loop: it must be cheap
+/// and never block (hand the work to another thread).
+pub trait Observer {
+    /// A frame on the bus, as logged.
+    fn frame(&mut self, rx: &Received);
+    /// One `signals.csv` row: `t_s`, `safe_state` (0 / 1), then the columns.
+    fn signals(&mut self, row: &[f64]);
+    /// One `timing.csv` row.
+    fn timing(&mut self, row: &TimingRow);
+    /// An event of the report (as kept there).
+    fn event(&mut self, event: &FaultEvent);
+}
+
+/// One row of `timing.csv`: what the wall clock saw of a tick (so not reproducible, unlike
+/// `signals.csv`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimingRow {
+    /// Simulated time of the tick, s.
+    pub t_s: f64,
+    /// Sensor frames out to the controller's `Valve_Cmd` in, µs; `None` when none came in
+    /// time (a deadline miss, or the safe state, where none is waited for).
+    pub latency_us: Option<f64>,
+    /// Deadline misses so far.
+    pub deadline_misses: u64,
+}
 
 /// Why a record could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -70,7 +101,7 @@ pub struct CylinderRow {
 pub const MAX_DEFERRED_FRAMES: usize = 64;
 
 /// The run's recorders.
-pub struct Recorder {
+pub struct Recorder<'a> {
     log: LogWriter<File>,
     interface: String,
     csv: BufWriter<File>,
@@ -83,9 +114,16 @@ pub struct Recorder {
     /// in [`CYLINDER_COLUMNS`] order (reused).
     deferred_row: Option<(f64, bool)>,
     deferred_values: Vec<f64>,
+    timing: BufWriter<File>,
+    timing_path: PathBuf,
+    /// One row of `timing.csv` (reused).
+    timing_line: String,
+    observer: Option<&'a RefCell<dyn Observer + 'a>>,
+    /// The observer's signals row (reused).
+    observer_row: Vec<f64>,
 }
 
-impl std::fmt::Debug for Recorder {
+impl std::fmt::Debug for Recorder<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Recorder").field("log", &self.log).finish()
     }
@@ -95,6 +133,8 @@ impl std::fmt::Debug for Recorder {
 pub const LOG_FILE: &str = "bus.log";
 /// The signals file's name.
 pub const SIGNALS_FILE: &str = "signals.csv";
+/// The per-tick timing file's name.
+pub const TIMING_FILE: &str = "timing.csv";
 
 /// The columns of `signals.csv` per cylinder, in order, each prefixed `<cyl>_`
 /// (docs/scenario.md). New columns go at the end of the group.
@@ -102,41 +142,97 @@ pub const CYLINDER_COLUMNS: [&str; 9] = [
     "ref_m", "pos_m", "vel_m_s", "p_cap_pa", "p_rod_pa", "cmd_v", "error_mm", "load_n", "spool",
 ];
 
-impl Recorder {
-    /// Creates `bus.log` and `signals.csv` (header for `cylinders`) in `dir`; frames are
-    /// logged on `interface`.
+/// The columns of `signals.csv` after `t_s,safe_state`: per cylinder the
+/// [`CYLINDER_COLUMNS`] prefixed `<cyl>_`, then the plant's other outputs by port name.
+pub fn signal_columns(cylinders: &[String], outputs: &[String]) -> Vec<String> {
+    cylinders
+        .iter()
+        .flat_map(|c| CYLINDER_COLUMNS.iter().map(move |col| format!("{c}_{col}")))
+        .chain(outputs.iter().cloned())
+        .collect()
+}
+
+fn create_file(path: PathBuf) -> Result<(BufWriter<File>, PathBuf), RecordError> {
+    match File::create(&path) {
+        Ok(f) => Ok((BufWriter::new(f), path)),
+        Err(source) => Err(RecordError::Io { path, source }),
+    }
+}
+
+impl<'a> Recorder<'a> {
+    /// Creates `bus.log`, `signals.csv` (header for `cylinders` and the plant's other
+    /// `outputs`) and `timing.csv` in `dir`; frames are logged on `interface`.
     pub fn create(
         dir: &Path,
         interface: &str,
         cylinders: &[String],
-    ) -> Result<Recorder, RecordError> {
+        outputs: &[String],
+    ) -> Result<Recorder<'a>, RecordError> {
         let log = LogWriter::create(dir.join(LOG_FILE))?;
-        let csv_path = dir.join(SIGNALS_FILE);
-        let file = File::create(&csv_path).map_err(|source| RecordError::Io {
-            path: csv_path.clone(),
-            source,
-        })?;
+        let (csv, csv_path) = create_file(dir.join(SIGNALS_FILE))?;
+        let (mut timing, timing_path) = create_file(dir.join(TIMING_FILE))?;
+        timing
+            .write_all(b"t_s,latency_us,deadline_misses\n")
+            .map_err(|source| RecordError::Io {
+                path: timing_path.clone(),
+                source,
+            })?;
+        let columns = signal_columns(cylinders, outputs);
         let mut r = Recorder {
             log,
             interface: interface.to_string(),
-            csv: BufWriter::new(file),
+            csv,
             csv_path,
             row: String::with_capacity(256),
             deferred_frames: Vec::with_capacity(MAX_DEFERRED_FRAMES),
             deferred_row: None,
-            deferred_values: Vec::with_capacity(CYLINDER_COLUMNS.len() * cylinders.len()),
+            deferred_values: Vec::with_capacity(columns.len()),
+            timing,
+            timing_path,
+            timing_line: String::with_capacity(64),
+            observer: None,
+            observer_row: Vec::with_capacity(columns.len() + 2),
         };
         r.row.push_str("t_s,safe_state");
-        for c in cylinders {
-            for col in CYLINDER_COLUMNS {
-                r.row.push(',');
-                r.row.push_str(c);
-                r.row.push('_');
-                r.row.push_str(col);
-            }
+        for c in &columns {
+            r.row.push(',');
+            r.row.push_str(c);
         }
         r.write_row()?;
         Ok(r)
+    }
+
+    /// Shows everything recorded from now on to `observer` as well.
+    pub fn observe(&mut self, observer: Option<&'a RefCell<dyn Observer + 'a>>) {
+        self.observer = observer;
+    }
+
+    /// Appends one row of `timing.csv`.
+    pub fn timing(&mut self, row: TimingRow) -> Result<(), RecordError> {
+        use std::fmt::Write as _;
+        if let Some(o) = self.observer {
+            o.borrow_mut().timing(&row);
+        }
+        let line = &mut self.timing_line;
+        line.clear();
+        let _ = write!(line, "{},", row.t_s);
+        if let Some(l) = row.latency_us {
+            let _ = write!(line, "{l}");
+        }
+        let _ = writeln!(line, ",{}", row.deadline_misses);
+        self.timing
+            .write_all(line.as_bytes())
+            .map_err(|source| RecordError::Io {
+                path: self.timing_path.clone(),
+                source,
+            })
+    }
+
+    /// Shows an event to the observer (events are written to `report.json`, not here).
+    pub fn event(&mut self, event: &FaultEvent) {
+        if let Some(o) = self.observer {
+            o.borrow_mut().event(event);
+        }
     }
 
     /// Writes `self.row` as one line and clears it.
@@ -154,6 +250,9 @@ impl Recorder {
     /// written at once, after whatever was put off; others' frames are put off until
     /// then (see the module docs).
     pub fn frame(&mut self, rx: &Received) -> Result<(), RecordError> {
+        if let Some(o) = self.observer {
+            o.borrow_mut().frame(rx);
+        }
         if rx.own {
             self.catch_up()?;
             Ok(self.log.write_received(&self.interface, rx)?)
@@ -166,13 +265,14 @@ impl Recorder {
         }
     }
 
-    /// Appends one row of signals (written with the recorder's next own frame, see the
-    /// module docs).
+    /// Appends one row of signals: the cylinders' values and the plant's other `outputs`
+    /// (written with the recorder's next own frame, see the module docs).
     pub fn signals(
         &mut self,
         t: f64,
         safe_state: bool,
         rows: &[CylinderRow],
+        outputs: &[f64],
     ) -> Result<(), RecordError> {
         self.write_deferred_row()?;
         self.deferred_values.clear();
@@ -188,6 +288,14 @@ impl Recorder {
                 r.disturbance,
                 r.spool,
             ]);
+        }
+        self.deferred_values.extend_from_slice(outputs);
+        if let Some(o) = self.observer {
+            self.observer_row.clear();
+            self.observer_row.push(t);
+            self.observer_row.push(f64::from(u8::from(safe_state)));
+            self.observer_row.extend_from_slice(&self.deferred_values);
+            o.borrow_mut().signals(&self.observer_row);
         }
         self.deferred_row = Some((t, safe_state));
         Ok(())
@@ -237,11 +345,15 @@ impl Recorder {
         self.csv.flush().map_err(|source| RecordError::Io {
             path: self.csv_path.clone(),
             source,
+        })?;
+        self.timing.flush().map_err(|source| RecordError::Io {
+            path: self.timing_path.clone(),
+            source,
         })
     }
 }
 
-impl Drop for Recorder {
+impl Drop for Recorder<'_> {
     /// Writes what was put off (the writers flush themselves when dropped after this);
     /// errors cannot be reported here: call [`Recorder::flush`] where they matter.
     fn drop(&mut self) {
@@ -282,11 +394,11 @@ mod tests {
     #[test]
     fn put_off_work_is_written_in_order_at_the_next_own_frame_and_at_flush() {
         let dir = tempfile::tempdir().unwrap();
-        let mut r = Recorder::create(dir.path(), "vbus", &["bucket".to_string()]).unwrap();
+        let mut r = Recorder::create(dir.path(), "vbus", &["bucket".to_string()], &[]).unwrap();
         // Tick 0: our frame, the controller's answer, the row.
         r.frame(&rx(0x010, 1, true)).unwrap();
         r.frame(&rx(0x020, 2, false)).unwrap();
-        r.signals(0.0, false, &[row(0.1)]).unwrap();
+        r.signals(0.0, false, &[row(0.1)], &[]).unwrap();
         assert_eq!(r.frames(), 2, "the put-off frame counts");
         r.log.flush().unwrap();
         r.csv.flush().unwrap();
@@ -296,7 +408,7 @@ mod tests {
         // Tick 1's first own frame writes tick 0's answer and row first.
         r.frame(&rx(0x010, 3, true)).unwrap();
         r.frame(&rx(0x020, 4, false)).unwrap();
-        r.signals(0.002, true, &[row(0.2)]).unwrap();
+        r.signals(0.002, true, &[row(0.2)], &[]).unwrap();
         r.flush().unwrap();
         let (log, csv) = read(dir.path());
         let ts: Vec<&str> = log.lines().filter_map(|l| l.split(' ').next()).collect();
@@ -317,19 +429,106 @@ mod tests {
     fn put_off_work_is_written_when_dropped() {
         let dir = tempfile::tempdir().unwrap();
         {
-            let mut r = Recorder::create(dir.path(), "vbus", &["arm".to_string()]).unwrap();
+            let mut r = Recorder::create(dir.path(), "vbus", &["arm".to_string()], &[]).unwrap();
             r.frame(&rx(0x020, 2, false)).unwrap();
-            r.signals(0.0, false, &[row(0.3)]).unwrap();
+            r.signals(0.0, false, &[row(0.3)], &[]).unwrap();
         }
         let (log, csv) = read(dir.path());
         assert_eq!(log, "(0.000002) vbus 020#20\n");
         assert_eq!(csv.lines().count(), 2);
     }
 
+    #[derive(Default)]
+    struct Seen {
+        frames: Vec<u32>,
+        rows: Vec<Vec<f64>>,
+        timing: Vec<TimingRow>,
+        events: Vec<String>,
+    }
+
+    impl Observer for Seen {
+        fn frame(&mut self, rx: &Received) {
+            self.frames.push(bench_can::frame::raw_id(&rx.frame));
+        }
+        fn signals(&mut self, row: &[f64]) {
+            self.rows.push(row.to_vec());
+        }
+        fn timing(&mut self, row: &TimingRow) {
+            self.timing.push(*row);
+        }
+        fn event(&mut self, event: &FaultEvent) {
+            self.events.push(event.kind.clone());
+        }
+    }
+
+    #[test]
+    fn the_observer_sees_what_the_files_get_and_timing_csv_has_empty_latency_for_a_miss() {
+        let dir = tempfile::tempdir().unwrap();
+        let seen = RefCell::new(Seen::default());
+        {
+            let mut r = Recorder::create(
+                dir.path(),
+                "vbus",
+                &["bucket".to_string()],
+                &["boom_joint.angle".to_string()],
+            )
+            .unwrap();
+            r.observe(Some(&seen));
+            r.frame(&rx(0x010, 1, true)).unwrap();
+            r.frame(&rx(0x020, 2, false)).unwrap();
+            r.signals(0.0, true, &[row(0.1)], &[0.5]).unwrap();
+            r.timing(TimingRow {
+                t_s: 0.0,
+                latency_us: Some(12.5),
+                deadline_misses: 0,
+            })
+            .unwrap();
+            r.timing(TimingRow {
+                t_s: 0.002,
+                latency_us: None,
+                deadline_misses: 1,
+            })
+            .unwrap();
+            r.event(&FaultEvent {
+                kind: "deadline_miss".into(),
+                ..FaultEvent::default()
+            });
+            r.flush().unwrap();
+        }
+        let seen = seen.into_inner();
+        assert_eq!(seen.frames, [0x010, 0x020]);
+        assert_eq!(
+            seen.rows,
+            [vec![
+                0.0, 1.0, 0.1, 0.05, 0.0, 0.0, 0.0, 0.0, 50.0, 0.0, -0.25, 0.5
+            ]]
+        );
+        assert_eq!(seen.events, ["deadline_miss"]);
+        assert_eq!(seen.timing.len(), 2);
+        let csv = std::fs::read_to_string(dir.path().join(SIGNALS_FILE)).unwrap();
+        assert!(csv.starts_with("t_s,safe_state,bucket_ref_m,"), "{csv}");
+        assert!(
+            csv.lines()
+                .next()
+                .unwrap()
+                .ends_with(",bucket_spool,boom_joint.angle"),
+            "{csv}"
+        );
+        assert_eq!(
+            csv.lines().nth(1),
+            Some("0,1,0.1,0.05,0,0,0,0,50,0,-0.25,0.5")
+        );
+        let timing = std::fs::read_to_string(dir.path().join(TIMING_FILE)).unwrap();
+        assert_eq!(
+            timing,
+            "t_s,latency_us,deadline_misses\n0,12.5,0\n0.002,,1\n"
+        );
+    }
+
     #[test]
     fn a_flooding_sender_does_not_grow_the_put_off_frames() {
         let dir = tempfile::tempdir().unwrap();
-        let mut r = Recorder::create(dir.path(), "vbus", &[]).unwrap();
+        let mut r = Recorder::create(dir.path(), "vbus", &[], &[]).unwrap();
         for i in 0..(3 * MAX_DEFERRED_FRAMES as u64) {
             r.frame(&rx(0x7FF, i, false)).unwrap();
             assert!(r.deferred_frames.len() <= MAX_DEFERRED_FRAMES);

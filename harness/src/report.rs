@@ -28,7 +28,7 @@ pub use markdown::{PLOTS_DIR, REPORT_MD_FILE, chart_files, markdown};
 /// (`steps[]`, `rise_time_s`, `overshoot_mm`), `command_total_variation_v_per_s`,
 /// `can.periods[]`, `can.periods_untracked_frames`, `can.safe_state_trips` and the
 /// criteria on them.
-pub const SCHEMA_VERSION: &str = "1.1";
+pub const SCHEMA_VERSION: &str = "1.2";
 
 /// The reports of a run could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -126,8 +126,11 @@ pub struct CanReport {
     pub latency_us: Latency,
     /// Frames in the candump log (both directions).
     pub frames_total: u64,
-    /// Frames the controller sent.
+    /// Frames the controller sent (`Valve_Cmd`, `Heartbeat`, an `EStop_Req` it says is its
+    /// own).
     pub frames_from_controller: u64,
+    /// Frames other nodes sent (an operator's or a monitor's `EStop_Req`, unknown ids).
+    pub frames_from_others: u64,
     /// Alive-counter gaps in the controller's frames.
     pub alive_gaps: u64,
     /// Bad frames by kind.
@@ -200,6 +203,25 @@ pub struct FaultEvent {
     pub estop: Option<crate::runner::EStopInfo>,
 }
 
+/// How one `--rerun` destination did (`report.json`'s `rerun`). The serialisable twin of
+/// `hil_rerun::SinkReport`: the report's schema is the same whether or not this `hil` was
+/// built with the `rerun` feature (which alone pulls in `hil_rerun`).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct RerunSinkReport {
+    /// `spawn`, `connect URL` or `save FILE`.
+    pub sink: String,
+    /// Batches (about 0.5 s of run each) handed to its logging thread.
+    pub batches_sent: u64,
+    /// Batches dropped because its queue was full (a slow or absent viewer).
+    pub batches_dropped: u64,
+    /// Ticks in the dropped batches.
+    pub ticks_dropped: u64,
+    /// Whether all of the run reached it and was flushed.
+    pub complete: bool,
+    /// What went wrong (a viewer that could not be started or reached).
+    pub error: Option<String>,
+}
+
 /// `report.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
@@ -247,6 +269,9 @@ pub struct Report {
     /// (`docs/realtime.md`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub realtime: Option<crate::realtime::RealtimeReport>,
+    /// Runs with `--rerun` only: how each recording destination did (`docs/rerun.md`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub rerun: Vec<RerunSinkReport>,
     /// The run directory.
     #[serde(skip)]
     pub out_dir: PathBuf,
@@ -308,6 +333,7 @@ impl Report {
             faults,
             fault_counts,
             realtime: None,
+            rerun: Vec::new(),
             out_dir: PathBuf::new(),
             evidence: Evidence::default(),
         }

@@ -96,9 +96,9 @@ use std::time::{Duration, Instant};
 use bench_can::faults::FaultyBus;
 use bench_can::frame::CanAnyFrame;
 use bench_can::protocol::{
-    AliveMonitor, BenchMessage, BusProfile, Cylinder, DecodedFrame, EStopMsg, Encoder,
-    HeartbeatMsg, MotionMsg, PlantFaults, PlantMode, PlantStatusMsg, PressureMsg, Protocol,
-    ProtocolError, ReferenceMsg, SyncMsg, ValveCmdMsg,
+    AliveMonitor, BenchMessage, BusProfile, Cylinder, DecodedFrame, EStopMsg, EStopSource, Encoder,
+    HeartbeatMsg, MessageKind, MotionMsg, PlantFaults, PlantMode, PlantStatusMsg, PressureMsg,
+    Protocol, ProtocolError, ReferenceMsg, SyncMsg, ValveCmdMsg,
 };
 use bench_can::virtual_bus::{Host, HostConfig, fresh_name};
 use bench_can::wire_model::WireConfig;
@@ -107,7 +107,7 @@ use plant_models::{FaultClass, FaultError, StepError};
 
 use crate::metrics::{Latency, PeriodRecorder, TrackingRecorder};
 use crate::realtime::{self, RealtimeOptions, Refusal};
-use crate::record::{CylinderRow, RecordError, Recorder};
+use crate::record::{CylinderRow, Observer, RecordError, Recorder, TimingRow};
 use crate::report::{BadFrames, CanReport, CylinderReport, Evidence, FaultEvent, Report, Verdict};
 use crate::scenario::{Mode, PlantFault, Prepared};
 use crate::supervise::{ControllerSpec, Ended, SuperviseError, Supervised};
@@ -161,6 +161,9 @@ pub struct RunOptions<'a> {
     /// Called after every tick with (ticks done, ticks in all), e.g. for a progress bar.
     /// It must be cheap: it runs inside the tick loop.
     pub progress: Option<&'a dyn Fn(u64, u64)>,
+    /// Sees everything the run records as it records it (the rerun viewer). It must be
+    /// cheap and never block: it runs inside the tick loop.
+    pub observer: Option<&'a std::cell::RefCell<dyn Observer + 'a>>,
 }
 
 impl std::fmt::Debug for RunOptions<'_> {
@@ -168,6 +171,7 @@ impl std::fmt::Debug for RunOptions<'_> {
         f.debug_struct("RunOptions")
             .field("stop", &self.stop)
             .field("progress", &self.progress.is_some())
+            .field("observer", &self.observer.is_some())
             .finish()
     }
 }
@@ -176,6 +180,8 @@ struct Counters {
     deadline_misses: u64,
     consecutive_misses: u32,
     frames_from_controller: u64,
+    /// Frames from other nodes on the bus (an operator's E-stop, a bus monitor, ...).
+    frames_from_others: u64,
     bad: BadFrames,
     latency_us: Vec<f64>,
     alive: AliveMonitor,
@@ -225,8 +231,25 @@ impl Counters {
 
     /// Checks one frame from the controller; returns it if it decoded.
     fn check(&mut self, protocol: &Protocol, rx: &Received, t: f64) -> Option<DecodedFrame> {
-        self.frames_from_controller += 1;
-        match protocol.decode(&rx.frame) {
+        let decoded = protocol.decode(&rx.frame);
+        // Whose frame: the controller sends Valve_Cmd and Heartbeat (also when corrupted:
+        // the id tells), an E-stop says who asks; anything else is another node's.
+        let controllers = match &decoded {
+            Ok(d) => match &d.message {
+                BenchMessage::EStop(m) => m.source == EStopSource::Controller,
+                m => matches!(m, BenchMessage::ValveCmd(_) | BenchMessage::Heartbeat(_)),
+            },
+            Err(_) => [MessageKind::ValveCmd, MessageKind::Heartbeat]
+                .iter()
+                .filter_map(|k| protocol.message(*k).ok())
+                .any(|m| m.id_word() == bench_can::frame::id_word(&rx.frame)),
+        };
+        if controllers {
+            self.frames_from_controller += 1;
+        } else {
+            self.frames_from_others += 1;
+        }
+        match decoded {
             Ok(d) => {
                 if matches!(
                     d.message,
@@ -281,11 +304,13 @@ enum End {
     ControllerFault(String),
 }
 
-/// Runs a prepared scenario in lockstep; writes the logs into `prepared.out_dir` and
+/// Runs a prepared scenario in its mode (real time with its `[realtime]` settings); writes the logs into `prepared.out_dir` and
 /// returns the report (also for runs that ended badly). The report is not written here
 /// (see [`crate::report::write`]).
 pub fn run(prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunError> {
-    run_with(prepared, opts, &RealtimeOptions::default())
+    // The scenario's `[realtime]` table over the defaults (ignored in lockstep).
+    let rt = prepared.scenario.file.realtime.settings().options();
+    run_with(prepared, opts, &rt)
 }
 
 /// [`run`] with the pacing and scheduling of a real-time run (ignored in lockstep).
@@ -447,7 +472,13 @@ fn run_on<B: RunBus>(
     let schedule = prepared.scenario.faults.clone();
     let mut bus_faults = FaultyBus::new(bus, schedule.bus_plan(sc.seed));
     let names: Vec<String> = prepared.cylinders.iter().map(|c| c.name.clone()).collect();
-    let mut rec = Recorder::create(&prepared.out_dir, &interface, &names)?;
+    let outputs = recorded_outputs(&prepared);
+    let output_names: Vec<String> = outputs.iter().map(|(_, n)| n.clone()).collect();
+    let mut output_values = vec![0.0; outputs.len()];
+    let mut rec = Recorder::create(&prepared.out_dir, &interface, &names, &output_names)?;
+    rec.observe(opts.observer);
+    // Events shown to the observer so far (it sees each once, at the end of its tick).
+    let mut events_shown = 0;
     let spec = ControllerSpec {
         argv: prepared
             .controller_argv
@@ -495,6 +526,7 @@ fn run_on<B: RunBus>(
         deadline_misses: 0,
         consecutive_misses: 0,
         frames_from_controller: 0,
+        frames_from_others: 0,
         bad: BadFrames::default(),
         latency_us: Vec::with_capacity(ticks as usize),
         alive: AliveMonitor::new(),
@@ -728,6 +760,7 @@ fn run_on<B: RunBus>(
             .filter(|_| !halted)
             .map(|clock| clock.spin_start(k + 1));
         let mut answer = None;
+        let mut tick_latency = None;
         loop {
             let wait = match spin_from {
                 Some(s) if Instant::now() < s => s,
@@ -756,9 +789,9 @@ fn run_on<B: RunBus>(
             ) {
                 answer = Some(cmd);
                 if !halted {
-                    counters
-                        .latency_us
-                        .push(sync_sent.elapsed().as_secs_f64() * 1e6);
+                    let latency = sync_sent.elapsed().as_secs_f64() * 1e6;
+                    counters.latency_us.push(latency);
+                    tick_latency = Some(latency);
                     break;
                 }
             }
@@ -845,7 +878,21 @@ fn run_on<B: RunBus>(
             };
             trackers[i].push_row(t, &rows[i]);
         }
-        rec.signals(t, safe_since.is_some() || estop.is_some(), &rows)?;
+        for (v, (i, _)) in output_values.iter_mut().zip(&outputs) {
+            *v = truth[*i];
+        }
+        rec.signals(
+            t,
+            safe_since.is_some() || estop.is_some(),
+            &rows,
+            &output_values,
+        )?;
+        rec.timing(TimingRow {
+            t_s: t,
+            latency_us: tick_latency,
+            deadline_misses: counters.deadline_misses,
+        })?;
+        show_events(&mut rec, &counters.events, &mut events_shown);
         match rt.as_mut() {
             Some(clock) => clock.time_step(k, || prepared.plant.step(period, &inputs))?,
             None => prepared.plant.step(period, &inputs)?,
@@ -887,6 +934,7 @@ fn run_on<B: RunBus>(
         }
         counters.take_bus_events(&mut bus_faults, &schedule.bus_index);
     }
+    show_events(&mut rec, &counters.events, &mut events_shown);
     let (ended, stopped_by_us) = match end {
         // Told `Finished`: a polite controller leaves by itself.
         End::Completed => ctrl.finish(FINISH_WAIT, STOP_GRACE),
@@ -897,14 +945,11 @@ fn run_on<B: RunBus>(
     let sim = k as f64 * period;
 
     let stats = bus_faults.inner().wire_stats();
-    let alive_lost: u64 = [
-        bench_can::protocol::MessageKind::ValveCmd,
-        bench_can::protocol::MessageKind::Heartbeat,
-    ]
-    .iter()
-    .filter_map(|kind| counters.alive.tracker(*kind))
-    .map(|t| t.stats().lost)
-    .sum();
+    let alive_lost: u64 = [MessageKind::ValveCmd, MessageKind::Heartbeat]
+        .iter()
+        .filter_map(|kind| counters.alive.tracker(*kind))
+        .map(|t| t.stats().lost)
+        .sum();
     let verdict_hint = match &end {
         End::Completed => None,
         End::Aborted => Some((Verdict::Aborted, "aborted by a signal".to_string())),
@@ -931,6 +976,7 @@ fn run_on<B: RunBus>(
         latency_us: Latency::from_samples(&counters.latency_us),
         frames_total: rec.frames(),
         frames_from_controller: counters.frames_from_controller,
+        frames_from_others: counters.frames_from_others,
         alive_gaps: counters.bad.alive_gaps,
         bad_frames: counters.bad.clone(),
         send_errors: counters.send_errors,
@@ -981,6 +1027,43 @@ fn run_on<B: RunBus>(
         latency_us: counters.latency_us,
     };
     Ok(report)
+}
+
+/// The plant outputs `signals.csv` records besides the cylinders' (joint angles, soil,
+/// collisions, ...): every output no cylinder of the run reads, by index and port name.
+pub fn recorded_outputs(prepared: &Prepared) -> Vec<(usize, String)> {
+    let used: Vec<usize> = prepared
+        .cylinders
+        .iter()
+        .flat_map(|c| {
+            [
+                Some(c.position),
+                c.velocity,
+                c.pressure_cap,
+                c.pressure_rod,
+                c.spool,
+                c.load_force,
+            ]
+        })
+        .flatten()
+        .collect();
+    prepared
+        .plant
+        .ports()
+        .outputs()
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| !used.contains(i))
+        .map(|(i, p)| (i, p.name.clone()))
+        .collect()
+}
+
+/// Shows the observer the events recorded since the last call.
+fn show_events(rec: &mut Recorder<'_>, events: &[FaultEvent], shown: &mut usize) {
+    for e in &events[*shown..] {
+        rec.event(e);
+    }
+    *shown = events.len();
 }
 
 /// Sends one of the harness's frames through the bus faults. A refusal because the
@@ -1058,7 +1141,7 @@ fn switch_plant_faults(
 fn startup<B: CanBus>(
     host: &mut B,
     ctrl: &mut Supervised,
-    rec: &mut Recorder,
+    rec: &mut Recorder<'_>,
     counters: &mut Counters,
     protocol: &Protocol,
     timeout: Duration,

@@ -1,5 +1,6 @@
-//! `excavator` stepping at the default 2 ms control period (1 ms sub-steps: two rapier
-//! multibody steps and two hydraulic sub-steps per cylinder).
+//! `excavator` stepping at the default 2 ms control period (1 ms sub-steps: two ROS2 steps
+//! of the coupled 12-component state of joints and chambers, then rapier's forward
+//! kinematics and the collision queries once per step).
 //!
 //! ```text
 //! cargo bench -p plant_models --bench excavator_step -- --warm-up-time 1 --measurement-time 3

@@ -99,7 +99,10 @@
 use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, ParamDoc, Validator};
-use crate::faults::{FaultClass, FaultError, FaultKind, FaultTargetSpec};
+use crate::faults::{
+    ActuatorFaultTargets, FaultClass, FaultError, FaultKind, FaultTargetSpec, check_target,
+    supply_target,
+};
 use crate::hydraulics::circuit::substeps;
 use crate::hydraulics::{
     Actuator, ActuatorParams, AmplifierParams, AntiCavitationParams, CylinderParams,
@@ -341,8 +344,8 @@ pub struct BenchCylinder {
     time: f64,
     ports: PortSpec,
     outputs: [f64; 6],
-    valve_target: String,
-    cylinder_target: String,
+    /// `<name>.valve` and `<name>.cylinder`.
+    act_targets: ActuatorFaultTargets,
 }
 
 impl BenchCylinder {
@@ -444,8 +447,7 @@ impl BenchCylinder {
             time: 0.0,
             ports,
             outputs: [0.0; 6],
-            valve_target: format!("{n}.valve"),
-            cylinder_target: format!("{n}.cylinder"),
+            act_targets: ActuatorFaultTargets::new(n),
             params,
         };
         s.reset();
@@ -552,41 +554,11 @@ impl BenchCylinder {
         ];
     }
 
+    /// The valve and cylinder targets, then the supply.
     fn targets(&self) -> Vec<FaultTargetSpec> {
-        vec![
-            FaultTargetSpec {
-                name: self.valve_target.clone(),
-                classes: vec![
-                    FaultClass::ValveStuck,
-                    FaultClass::ValveOffset,
-                    FaultClass::ValveGain,
-                ],
-            },
-            FaultTargetSpec {
-                name: self.cylinder_target.clone(),
-                classes: vec![FaultClass::LeakageIncrease],
-            },
-            FaultTargetSpec {
-                name: "supply".to_owned(),
-                classes: vec![FaultClass::SupplyPressureDrop],
-            },
-        ]
-    }
-
-    fn check_target(&self, target: &str, class: FaultClass) -> Result<(), FaultError> {
-        let targets = self.targets();
-        match targets.iter().find(|t| t.name == target) {
-            None => Err(FaultError::UnknownTarget {
-                target: target.to_owned(),
-                valid: targets.into_iter().map(|t| t.name).collect(),
-            }),
-            Some(t) if !t.classes.contains(&class) => Err(FaultError::WrongClass {
-                target: target.to_owned(),
-                class,
-                accepted: t.classes.clone(),
-            }),
-            Some(_) => Ok(()),
-        }
+        let mut t = self.act_targets.specs().to_vec();
+        t.push(supply_target());
+        t
     }
 }
 
@@ -672,43 +644,22 @@ impl Plant for BenchCylinder {
 
     fn set_fault(&mut self, target: &str, kind: FaultKind) -> Result<(), FaultError> {
         kind.validate()?;
-        self.check_target(target, kind.class())?;
-        let spool_now = self.act.spool_opening();
-        let f = self.act.faults_mut();
-        match kind {
-            FaultKind::ValveStuck { position } => {
-                f.valve_stuck = Some(position.unwrap_or(spool_now))
-            }
-            FaultKind::ValveOffset { offset } => f.valve_offset = offset,
-            FaultKind::ValveGain { factor } => f.valve_gain = factor,
-            FaultKind::LeakageIncrease { internal, external } => {
-                f.extra_internal_leakage = internal;
-                f.extra_external_leakage = external;
-            }
-            FaultKind::SupplyPressureDrop { drop } => self.supply_drop = drop,
-            _ => unreachable!("check_target admits actuator classes only"),
+        check_target(&self.targets(), target, kind.class())?;
+        if let FaultKind::SupplyPressureDrop { drop } = kind {
+            self.supply_drop = drop;
+            return Ok(());
         }
+        let spool_now = self.act.spool_opening();
+        ActuatorFaultTargets::set(self.act.faults_mut(), spool_now, kind);
         Ok(())
     }
 
     fn clear_fault(&mut self, target: &str, class: FaultClass) -> Result<bool, FaultError> {
-        self.check_target(target, class)?;
-        let healthy = crate::hydraulics::ActuatorFaults::default();
-        let f = self.act.faults_mut();
-        let was = match class {
-            FaultClass::ValveStuck => f.valve_stuck.take().is_some(),
-            FaultClass::ValveOffset => std::mem::replace(&mut f.valve_offset, 0.0) != 0.0,
-            FaultClass::ValveGain => std::mem::replace(&mut f.valve_gain, 1.0) != 1.0,
-            FaultClass::LeakageIncrease => {
-                let was = f.extra_internal_leakage != 0.0 || f.extra_external_leakage != 0.0;
-                f.extra_internal_leakage = healthy.extra_internal_leakage;
-                f.extra_external_leakage = healthy.extra_external_leakage;
-                was
-            }
-            FaultClass::SupplyPressureDrop => std::mem::replace(&mut self.supply_drop, 0.0) != 0.0,
-            _ => unreachable!("check_target admits actuator classes only"),
-        };
-        Ok(was)
+        check_target(&self.targets(), target, class)?;
+        if class == FaultClass::SupplyPressureDrop {
+            return Ok(std::mem::replace(&mut self.supply_drop, 0.0) != 0.0);
+        }
+        Ok(ActuatorFaultTargets::clear(self.act.faults_mut(), class))
     }
 
     fn clear_all_faults(&mut self) {
@@ -725,39 +676,8 @@ impl Plant for BenchCylinder {
     }
 
     fn active_faults(&self) -> Vec<(String, FaultKind)> {
-        let f = self.act.faults();
         let mut out = Vec::new();
-        if let Some(p) = f.valve_stuck {
-            out.push((
-                self.valve_target.clone(),
-                FaultKind::ValveStuck { position: Some(p) },
-            ));
-        }
-        if f.valve_offset != 0.0 {
-            out.push((
-                self.valve_target.clone(),
-                FaultKind::ValveOffset {
-                    offset: f.valve_offset,
-                },
-            ));
-        }
-        if f.valve_gain != 1.0 {
-            out.push((
-                self.valve_target.clone(),
-                FaultKind::ValveGain {
-                    factor: f.valve_gain,
-                },
-            ));
-        }
-        if f.extra_internal_leakage != 0.0 || f.extra_external_leakage != 0.0 {
-            out.push((
-                self.cylinder_target.clone(),
-                FaultKind::LeakageIncrease {
-                    internal: f.extra_internal_leakage,
-                    external: f.extra_external_leakage,
-                },
-            ));
-        }
+        self.act_targets.active(self.act.faults(), &mut out);
         if self.supply_drop != 0.0 {
             out.push((
                 "supply".to_owned(),

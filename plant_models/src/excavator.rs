@@ -40,10 +40,11 @@
 //! With `soil.enabled = true`, the bucket's cutting edge below the ground (`[ground]`, a
 //! parry3d half-space) meets Reece's fundamental earthmoving equation with McKyes'
 //! factors, applied against the edge's velocity ([`crate::soil`] has the equations and why
-//! that direction). It is added in step 2 of every sub-step below, from the body state at
-//! the sub-step's start (explicit), capped at the impulse that stops the edge in one
-//! sub-step (from rapier's factorised mass matrix, [`MultibodyWorld::point_inverse_mass`])
-//! so that it cannot chatter about `v = 0`.
+//! that direction). It is computed at the start of every sub-step (see *Coupling* below)
+//! from the state there and held over the sub-step as a generalized force (explicit, so
+//! first order in `h` while cutting), capped at the impulse that stops the edge in one
+//! sub-step (from the joint-space mass matrix augmented by the cylinders' damping and oil
+//! springs) so that it cannot chatter about `v = 0`.
 //!
 //! # Collision events
 //!
@@ -69,18 +70,19 @@
 //!
 //! [`crate::multibody`] loads the URDF, merges the fixed links (pins, bucket tip, the
 //! upper structure when the swing is fixed) into their bodies, and builds a rapier
-//! multibody with one revolute DOF per movable joint, root fixed, gravity on, no colliders.
+//! multibody with one revolute DOF per movable joint, root fixed, no colliders, and the
+//! joint-space dynamics [`TreeDynamics`] of the same tree (see *Coupling*).
 //! The payload is a point mass at `payload.position` in the `payload.link` frame.
 //!
 //! # Cylinders
 //!
-//! Each cylinder pushes between its two pins: its length `l = |P_rod - P_base|` and rate
-//! `l' = u . (v_rod - v_base)` come from the bodies (`u` the unit axis), the rod position is
-//! `x = l - (dead_length + stroke)`, and the rod force `F` is applied as `+F u` at the rod
-//! pin and `-F u` at the base pin. Each cylinder must span exactly one movable joint (its
-//! pins on a parent and a child body), so `l` is a function of that joint's angle `q`
-//! alone, with `J = dl/dq = u . (a x (P - o))` for the pin on the child side (`a`, `o`
-//! the joint's world axis and a point on it).
+//! Each cylinder pushes between its two pins: its length `l = |P_rod - P_base|` comes from
+//! the bodies (`u` the unit axis), the rod position is `x = l - (dead_length + stroke)`, and
+//! the rod force `F` acts as `+F u` at the rod pin and `-F u` at the base pin. Each
+//! cylinder must span exactly one movable joint (its pins on a parent and a child body), so
+//! `l` is a function of that joint's angle `q` alone, with `J = dl/dq = u . (a x (P - o))`
+//! for the pin on the child side (`a`, `o` the joint's world axis and a point on it): the
+//! rod rate is `l' = J q'` and the pin forces' generalized force is `J F` on that joint.
 //!
 //! **The bucket linkage is an equivalent lever**: the bucket cylinder is pinned directly
 //! between the arm and an ear on the bucket (`bucket_cyl_rod_pin`). The real machine's
@@ -105,45 +107,76 @@
 //! with `s` the sign of the angle between the pins at the middle of the URDF limits (the
 //! branch the machine works on). The joint range is `q(dead_length + stroke)` ..
 //! `q(dead_length + 2 stroke)`; the URDF's limits must agree within 1 mrad, and a stroke the
-//! pins cannot reach (`|cos| > 1`) is refused with the field named. rapier's joint limits
-//! are the URDF's widened by `mechanics.limit_margin`, so the cylinders' end stops act
-//! first; they matter when the hydraulics are off.
+//! pins cannot reach (`|cos| > 1`) is refused with the field named. The joint-limit stops
+//! sit at the URDF's limits widened by `mechanics.limit_margin`, so the cylinders' end stops
+//! act first; they matter when the hydraulics are off.
 //!
-//! # Coupling (semi-implicit, staggered, in sub-steps)
+//! # Coupling: one implicit, second-order step of the whole state
 //!
-//! The oil springs are stiff (~4e7 N/m per cylinder, with end stops at 5e8 N/m), the
-//! bodies are not: an explicit force would need sub-steps far below a millisecond. Each
-//! `step(dt)` takes `n = ceil(dt / solver.max_substep)` sub-steps of `h = dt/n`; in each:
+//! The oil springs are stiff (~4e7 N/m per cylinder, end stops 5e8 N/m, chamber pressure
+//! eigenvalues to 3e4 1/s), the bodies are not, and the two are tightly coupled: the rod
+//! motion compresses the oil, the pressure moves the bodies. An Amesim or Simscape model
+//! integrates such a system as one ODE with a stiff (implicit, variable-order) solver; this
+//! plant does the same with a fixed step, so that runs are deterministic and cheap. The
+//! state of the whole machine is
 //!
-//! 1. from the last hydraulic solution, the rod force `F0` with `C = dF/dv` and the
-//!    stiffness `K = dF/dx + A1 dF/de1 (-1) + A2 dF/de2` of the rod moving with the valve
-//!    flows held (the oil springs `-A_i^2 dp_i/de_i` plus the end stops; both `<= 0` kept,
-//!    the rest stays explicit);
-//! 2. the explicit part `F0 - C l'_0 + (h/2) dF/dt|flows - F_ext` goes to the two pins as
-//!    forces; the implicit
-//!    part goes to the cylinder's joint as rapier's implicit joint spring `k = -K J^2`
-//!    (rest: the current angle) and implicit damping `c = -C J^2`, so the multibody step
-//!    sees `tau = J (F0 + K (l - l0) + C (l' - l'0))` to first order, integrated
-//!    implicitly;
-//! 3. rapier steps `h`;
-//! 4. each actuator integrates its chambers and spool along the rod motion the bodies made
-//!    (`Actuator::step_with_motion`, linear in the sub-step), which returns the next `F0`,
-//!    `K`, `C`.
+//! ```text
+//! y = (q, q', e)     q, q': angles and rates of the movable joints (rad, rad/s)
+//!                    e: the cylinders' chamber excess volumes (m^3), two per cylinder
+//! ```
 //!
-//! Oil volume is conserved exactly (the chambers see the motion that happened); the force
-//! lags by at most one sub-step, corrected to first order by the linearisation, and the
-//! valve flows' share of the force rate is extrapolated half a sub-step. The scheme is first
-//! order in `h`: `tests/it/excavator.rs` measures 1.3 mm of rod difference between 1 ms and
-//! 0.5 ms sub-steps over a 3 s open-loop run, 0.6 mm between 0.5 and 0.25 ms.
+//! and its right-hand side, for each cylinder `c` on joint `j` (`l_c(q_j)` the pin distance,
+//! `J_c = dl_c/dq_j`, `x_c = l_c - closed_length`, `v_c = J_c q'_j`):
 //!
-//! Why first order, and what a second-order coupling needs: rapier integrates the bodies by
-//! symplectic Euler and its implicit joint springs by backward Euler (`-k (q + h v+)`), both
-//! first order; the backward-Euler oil spring also damps the ~30-70 Hz hydraulic modes by
-//! about `w h / 2` (0.1 at 1 ms), which changes with the step. A trapezoidal spring (half
-//! the implicit stiffness) was tried and is worse (53.7 mm difference), the explicit
-//! spring too (74.7 mm). The 0.01 mm bound needs one implicit, second-order
-//! step of the whole state `(q, q', chamber volumes)` (ROS2, as the bench rig uses), with
-//! rapier supplying the kinematics, body Jacobians and mass matrix instead of its own step.
+//! ```text
+//! M(q) q'' = -b(q, q') + sum_c J_c (F_c(x_c, v_c, e_c) - F_ext,c) - d q' + tau_limits + tau_soil
+//! e_c'     = Q_c(s_c, x_c, e_c) + (-A1, +A2) v_c                    (see hydraulics::circuit)
+//! ```
+//!
+//! `M` and the bias `b` (gravity, centrifugal, Coriolis, gyroscopic) come from
+//! [`TreeDynamics`] (recursive Newton-Euler on the URDF's tree; checked against rapier's
+//! multibody in `tests/it/excavator.rs`), `F_c` and `Q_c` from the crate's [`Actuator`]
+//! (pressures, orifices, leakage, reliefs, make-up valves, friction, end stops), `d` is
+//! `mechanics.joint_damping`, `tau_limits` the joint-limit stops below. Each `step(dt)`
+//! takes `n = ceil(dt / solver.max_substep)` sub-steps of `h = dt/n`; in each, the spool
+//! advances exactly over `h` (it is linear, [`crate::hydraulics::Spool`]) and `y` advances
+//! by one step of the ROS2 Rosenbrock-W method of [`crate::solver`] (2 stages, one LU of
+//! the 12 x 12 iteration matrix `I - gamma h J`, no Newton iteration), the spool taken at
+//! the sub-step's start in the first stage and at its end in the second, as in
+//! `bench_cylinder`.
+//!
+//! **Order and stability.** ROS2 is second order for *any* Jacobian (a W-method), so `J`
+//! may be approximate: it holds the exact hydraulic partials (`dQ/de`, `dQ/dx`, `dF/de`,
+//! `dF/dx`, `dF/dv`, mapped to joint space by `J_c`), the damping and the joint stops, and
+//! leaves out the derivatives of `M`, `b` and `J_c` with respect to `q` (slow, non-stiff
+//! terms); `M^-1` is applied exactly. The stiff parts are in `J`, so the step is stable
+//! (L-stable, `gamma = 1 - 1/sqrt(2)`) at any `h` the parameters allow, and it damps the
+//! 30-70 Hz hydraulic modes by a fraction of a percent at 1 ms instead of backward Euler's
+//! `w h / 2`. Oil volume is integrated in the same step as the motion that displaces it,
+//! so there is no lag between force and motion. `tests/it/excavator.rs` measures it: over
+//! a 5 s open-loop run with sines on all three valves, halving the default 1 ms sub-step
+//! changes the rods by 5.3e-3 mm, halving again by 5.2e-4 mm (observed order 3.3, at least
+//! the method's 2), where the staggered rapier coupling this replaced gave 1.3 mm (first
+//! order). With the hydraulics off, a free 2 s swing of the links keeps the mechanical
+//! energy within 0.013 % of the peak kinetic energy at 1 ms (0.003 % at 0.5 ms: second
+//! order).
+//!
+//! **What stays first order.** The soil force is computed at the sub-step's start and held
+//! (see *Soil*); the joint-limit and end-stop laws have kinks (a contact starts); the valve
+//! command is held over each `dt` (zero-order hold, as the bus delivers it). Away from
+//! contacts and soil, the trajectory converges at second order.
+//!
+//! **rapier's part.** rapier3d 0.36 keeps its mass matrix and Coriolis terms crate-private
+//! and integrates by symplectic Euler, so it cannot take a part in a second-order step; it
+//! stays the store of the body states: after every step the plant puts `(q, q')` into the
+//! rapier multibody ([`MultibodyWorld::set_state`]), whose forward kinematics gives the body
+//! poses, world mass properties and energies that the collision queries, the tests and
+//! [`Excavator::world`] read.
+//!
+//! **Joint limits.** With `mechanics.joint_limits`, each joint meets a stiff, damped stop
+//! (the cylinders' end-stop law on the angle, [`JOINT_STOP_STIFFNESS`],
+//! [`JOINT_STOP_DAMPING`]) `mechanics.limit_margin` beyond its URDF limits, so the
+//! cylinders' end stops act first; the stops matter when the hydraulics are off.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -164,11 +197,14 @@ use crate::faults::{
 use crate::hydraulics::circuit::substeps;
 use crate::hydraulics::{
     Actuator, ActuatorParams, AmplifierParams, AntiCavitationParams, CylinderParams,
-    FrictionParams, ReliefParams, RodForce, RodMotion, Supply, SupplyParams, ValveParams,
+    FrictionParams, ReliefParams, RodForce, Supply, SupplyParams, ValveParams,
 };
-use crate::multibody::{Frame, MultibodyModel, MultibodyWorld, WorldOptions};
+use crate::multibody::{
+    Frame, MultibodyModel, MultibodyWorld, TreeDynamics, TreeState, WorldOptions,
+};
 use crate::plant::{Plant, PortSpec, StepError, Unit};
 use crate::soil::{GroundParams, SoilModel, SoilParams, depth_below};
+use crate::solver::{Ros2Workspace, Stage, lu_factor, lu_solve};
 
 /// Registry name of this plant.
 pub const NAME: &str = "excavator";
@@ -229,7 +265,7 @@ impl Default for CollisionParams {
 pub struct MechanicsParams {
     /// The cylinders push (false: the bodies move under gravity and the external forces only).
     pub hydraulics: bool,
-    /// rapier enforces the URDF joint limits (widened by `limit_margin`).
+    /// Stiff joint stops at the URDF joint limits (widened by `limit_margin`).
     pub joint_limits: bool,
     /// Widening of the joint limits, rad.
     pub limit_margin: f64,
@@ -688,15 +724,198 @@ fn oil_stiffness(act: &Actuator, f: &RodForce) -> f64 {
     f.df_dx - f.df_de[0] * cyl.cap_area() + f.df_de[1] * cyl.rod_area()
 }
 
-/// Kinematics of one cylinder at the current body state.
+/// Pin distance `l` (m), axis `u`, pins and `J = dl/dq` of a cylinder's joint at `st`.
 #[derive(Debug, Clone, Copy)]
 struct Kin {
     l: f64,
-    ldot: f64,
-    u: Vector,
-    pb: Vector,
-    pr: Vector,
     jac: f64,
+}
+
+fn cylinder_kin(geo: &CylinderGeometry, st: &TreeState, rod_distal: bool) -> Kin {
+    let pb = st.pose[geo.base.body].transform_point(geo.base.pose.translation);
+    let pr = st.pose[geo.rod.body].transform_point(geo.rod.pose.translation);
+    let d = pr - pb;
+    let l = d.length();
+    let u = d / l;
+    let (a, o) = (st.axis[geo.joint], st.origin[geo.joint]);
+    let jac = if rod_distal {
+        u.dot(a.cross(pr - o))
+    } else {
+        -u.dot(a.cross(pb - o))
+    };
+    Kin { l, jac }
+}
+
+/// A joint-space stop beyond `[lo, hi]` (the widened URDF limits): the end-stop law of the
+/// cylinders ([`crate::hydraulics::Cylinder::stop_force`]) on the angle, with
+/// [`JOINT_STOP_STIFFNESS`] and [`JOINT_STOP_DAMPING`]. Returns the torque and its slopes
+/// `d/dq`, `d/dq'`.
+fn joint_stop(q: f64, qd: f64, [lo, hi]: [f64; 2]) -> (f64, f64, f64) {
+    let contact = |d: f64, dd: f64| {
+        let ramp = (d / JOINT_STOP_RAMP).min(1.0);
+        let dramp = if d < JOINT_STOP_RAMP {
+            1.0 / JOINT_STOP_RAMP
+        } else {
+            0.0
+        };
+        let f = JOINT_STOP_STIFFNESS * d + JOINT_STOP_DAMPING * ramp * dd;
+        if f <= 0.0 {
+            (0.0, 0.0, 0.0)
+        } else {
+            (
+                f,
+                JOINT_STOP_STIFFNESS + JOINT_STOP_DAMPING * dramp * dd,
+                JOINT_STOP_DAMPING * ramp,
+            )
+        }
+    };
+    if q < lo {
+        let (f, kd, cd) = contact(lo - q, -qd);
+        (f, -kd, -cd)
+    } else if q > hi {
+        let (f, kd, cd) = contact(q - hi, qd);
+        (-f, -kd, -cd)
+    } else {
+        (0.0, 0.0, 0.0)
+    }
+}
+
+/// Stiffness of the joint-limit stops, N*m/rad (a backstop: with the hydraulics on, the
+/// cylinders' end stops act `mechanics.limit_margin` earlier).
+pub const JOINT_STOP_STIFFNESS: f64 = 1e7;
+/// Damping of the joint-limit stops, N*m*s/rad (ramped in over [`JOINT_STOP_RAMP`]).
+pub const JOINT_STOP_DAMPING: f64 = 1e5;
+/// Penetration over which the joint-stop damping ramps in, rad.
+pub const JOINT_STOP_RAMP: f64 = 1e-3;
+
+/// Reused buffers of the right-hand side (no allocation per call).
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    st: TreeState,
+    m: Vec<f64>,
+    perm: Vec<usize>,
+    tau: Vec<f64>,
+    col: Vec<f64>,
+}
+
+/// What the right-hand side of one sub-step needs besides the state.
+struct Rhs<'a> {
+    dynamics: &'a TreeDynamics,
+    cyls: &'a [Cyl],
+    rod_distal: &'a [bool],
+    supply: Supply,
+    hydraulics: bool,
+    /// Normalised spool of each cylinder at the sub-step's start and end.
+    spool: &'a [[f64; 2]],
+    f_ext: &'a [f64],
+    /// Generalized forces held over the sub-step (the soil's), N*m.
+    tau_held: &'a [f64],
+    damping: f64,
+    /// The widened joint limits, when enforced.
+    limits: &'a [Option<[f64; 2]>],
+}
+
+impl Rhs<'_> {
+    /// `f(y)` of the coupled state `y = (q, q', e)` and, with `jac`, its approximate Jacobian
+    /// (see the module docs, "Coupling").
+    fn eval(
+        &self,
+        stage: Stage,
+        y: &[f64],
+        mut jac: Option<&mut [f64]>,
+        f: &mut [f64],
+        sc: &mut Scratch,
+    ) {
+        let d = self.dynamics;
+        let n = d.dofs();
+        let ny = y.len();
+        let (q, rest) = y.split_at(n);
+        let (qd, e) = rest.split_at(n);
+        d.kinematics(q, qd, &mut sc.st);
+        sc.m.resize(n * n, 0.0);
+        sc.perm.resize(n, 0);
+        sc.tau.resize(n, 0.0);
+        d.mass_matrix(&sc.st, &mut sc.m);
+        d.bias(&sc.st, &mut sc.tau);
+        for k in 0..n {
+            sc.tau[k] = self.tau_held[k] - sc.tau[k] - self.damping * qd[k];
+            if let Some(jac) = jac.as_deref_mut() {
+                jac[k * ny + n + k] = 1.0;
+                jac[(n + k) * ny + n + k] -= self.damping;
+            }
+            if let Some(lim) = self.limits[k] {
+                let (t, kq, kv) = joint_stop(q[k], qd[k], lim);
+                sc.tau[k] += t;
+                if let Some(jac) = jac.as_deref_mut() {
+                    jac[(n + k) * ny + k] += kq;
+                    jac[(n + k) * ny + n + k] += kv;
+                }
+            }
+        }
+        for (c, cyl) in self.cyls.iter().enumerate() {
+            let j = cyl.geo.joint;
+            let k = cylinder_kin(&cyl.geo, &sc.st, self.rod_distal[c]);
+            let x = k.l - cyl.geo.closed_length;
+            let v = k.jac * qd[j];
+            let ie = 2 * n + 2 * c;
+            if !self.hydraulics {
+                sc.tau[j] -= k.jac * self.f_ext[c];
+                f[ie] = 0.0;
+                f[ie + 1] = 0.0;
+                continue;
+            }
+            let s = match stage {
+                Stage::Start => self.spool[c][0],
+                Stage::End => self.spool[c][1],
+            };
+            let ev = cyl
+                .act
+                .hydraulics(x, v, [e[2 * c], e[2 * c + 1]], s, &self.supply);
+            let rf = cyl.act.rod_force(x, v, &ev.chambers);
+            sc.tau[j] += k.jac * (rf.total - self.f_ext[c]);
+            f[ie] = ev.de[0];
+            f[ie + 1] = ev.de[1];
+            if let Some(jac) = jac.as_deref_mut() {
+                let j2 = k.jac * k.jac;
+                let row = (n + j) * ny;
+                jac[row + j] += j2 * rf.df_dx;
+                jac[row + n + j] += j2 * rf.df_dv;
+                for i in 0..2 {
+                    jac[row + ie + i] += k.jac * rf.df_de[i];
+                    let r = (ie + i) * ny;
+                    jac[r + j] = ev.dde_dx[i] * k.jac;
+                    jac[r + n + j] = ev.dde_dv[i] * k.jac;
+                    jac[r + ie] = ev.dde_de[i][0];
+                    jac[r + ie + 1] = ev.dde_de[i][1];
+                }
+            }
+        }
+        if lu_factor(&mut sc.m, n, &mut sc.perm).is_err() {
+            // a massless chain is refused at build; never silently wrong
+            f.fill(f64::NAN);
+            return;
+        }
+        lu_solve(&sc.m, n, &sc.perm, &mut sc.tau);
+        f[..n].copy_from_slice(qd);
+        f[n..2 * n].copy_from_slice(&sc.tau);
+        if let Some(jac) = jac {
+            // d(q'')/dy = M^-1 d(tau)/dy, column by column
+            sc.col.resize(n, 0.0);
+            for col in 0..ny {
+                let mut any = false;
+                for k in 0..n {
+                    sc.col[k] = jac[(n + k) * ny + col];
+                    any |= sc.col[k] != 0.0;
+                }
+                if any {
+                    lu_solve(&sc.m, n, &sc.perm, &mut sc.col);
+                    for k in 0..n {
+                        jac[(n + k) * ny + col] = sc.col[k];
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// The soil force at the cutting edge in the last sub-step (the `soil.*` outputs).
@@ -792,6 +1011,20 @@ pub struct Excavator {
     pairs: Vec<CollisionPair>,
     events: Vec<CollisionEvent>,
     event_count: u64,
+    /// Joint-space dynamics of the model.
+    dynamics: TreeDynamics,
+    /// Coupled state `(q, q', e)`: joint angles, joint rates, chamber excess volumes.
+    y: Vec<f64>,
+    ros2: Ros2Workspace,
+    sc: Scratch,
+    /// Per cylinder: its rod pin moves with its joint (else the base pin does).
+    rod_distal: Vec<bool>,
+    /// Widened joint limits when enforced.
+    limits: Vec<Option<[f64; 2]>>,
+    /// Soil generalized force of the current sub-step, N*m.
+    tau_soil: Vec<f64>,
+    /// Spool at each sub-step's start and end, per cylinder.
+    spool: Vec<[f64; 2]>,
 }
 
 impl std::fmt::Debug for Excavator {
@@ -1126,6 +1359,22 @@ impl Excavator {
         let [gx, gy, gz] = params.gravity;
         let gravity = Vector::new(gx, gy, gz);
         let world = MultibodyWorld::new(&model, gravity, opts, &initial_q);
+        let dynamics = TreeDynamics::new(&model, gravity);
+        let rod_distal = cyls
+            .iter()
+            .map(|c| model.is_distal(c.geo.rod.body, c.geo.joint))
+            .collect();
+        let limits = model
+            .joints
+            .iter()
+            .map(|j| {
+                j.limits
+                    .filter(|_| opts.joint_limits)
+                    .map(|[lo, hi]| [lo - opts.limit_margin, hi + opts.limit_margin])
+            })
+            .collect();
+        let n_dof = model.joints.len();
+        let ny = 2 * n_dof + 2 * cyls.len();
         let n_out = spec.outputs().len();
         let n_cyl = cyls.len();
         let soil = SoilModel::new(&params.soil);
@@ -1152,6 +1401,14 @@ impl Excavator {
             pairs,
             events: Vec::new(),
             event_count: 0,
+            dynamics,
+            y: vec![0.0; ny],
+            ros2: Ros2Workspace::new(ny),
+            sc: Scratch::default(),
+            rod_distal,
+            limits,
+            tau_soil: vec![0.0; n_dof],
+            spool: vec![[0.0; 2]; n_cyl],
         };
         s.reset();
         Ok(s)
@@ -1229,13 +1486,33 @@ impl Excavator {
         t
     }
 
-    /// Adds the soil force on the cutting edge for the coming sub-step (explicit: from the
-    /// state at the sub-step's start) and records it. See [`crate::soil`].
+    /// The joint angles, rates and chamber volumes of the coupled state.
+    fn split_state(&self) -> (&[f64], &[f64], &[f64]) {
+        let n = self.dynamics.dofs();
+        let (q, rest) = self.y.split_at(n);
+        let (qd, e) = rest.split_at(n);
+        (q, qd, e)
+    }
+
+    /// Kinematics of the current state into the scratch space.
+    fn current_kinematics(&mut self) {
+        let mut st = std::mem::take(&mut self.sc.st);
+        let (q, qd, _) = self.split_state();
+        self.dynamics.kinematics(q, qd, &mut st);
+        self.sc.st = st;
+    }
+
+    /// The soil force on the cutting edge for the coming sub-step (explicit: from the state
+    /// at the sub-step's start), as generalized forces in `tau_soil`, and records it. See
+    /// [`crate::soil`].
     fn apply_soil(&mut self, h: f64) {
-        let (p, v) = self.world.point(&self.edge);
+        self.tau_soil.fill(0.0);
+        self.current_kinematics();
+        let st = &self.sc.st;
+        let (p, v) = st.point(&self.edge);
         let (ground, pose) = &self.ground;
         let depth = depth_below(ground, pose, p);
-        let mut st = SoilState {
+        let mut s = SoilState {
             depth,
             energy: self.soil_state.energy,
             ..SoilState::default()
@@ -1243,10 +1520,10 @@ impl Excavator {
         if depth > 0.0 {
             // in the plane of the bucket joint's motion
             let j = self.model.body_joint[self.edge.body].expect("checked at build");
-            let (_, n) = self.joint_axis(j);
+            let n = st.axis[j];
             let vp = v - n * n.dot(v);
             let speed = vp.length();
-            let (pivot, _) = self.world.point(&self.pivot);
+            let (pivot, _) = st.point(&self.pivot);
             let blade = pivot - p;
             let blade = blade - n * n.dot(blade);
             if speed > 1e-9 && blade.length() > 1e-9 {
@@ -1257,26 +1534,63 @@ impl Excavator {
                 let mut mag = r.force * (speed / self.soil.params().regularisation_velocity).tanh();
                 // explicit Coulomb-like force: never more than stops the edge in one
                 // sub-step, or it would chatter about v = 0 (and pump energy in)
-                if let Some(inv_m) = self.world.point_inverse_mass(j, p, t)
-                    && inv_m > 0.0
-                {
+                let inv_m = self.point_inverse_mass(h, p, t);
+                if inv_m > 0.0 {
                     mag = mag.min(speed / (inv_m * h));
                 }
                 let f = -t * mag;
-                self.world.add_force_at_point(self.edge.body, f, p);
-                st.rake = self.soil.clamp_rake(alpha);
-                st.force = f;
+                let st = &self.sc.st;
+                self.dynamics
+                    .add_point_force(st, self.edge.body, p, f, &mut self.tau_soil);
+                s.rake = self.soil.clamp_rake(alpha);
+                s.force = f;
             }
         }
-        self.soil_state = st;
+        self.soil_state = s;
+    }
+
+    /// `t . (J_p A^-1 J_p^T) t`, 1/kg, at the kinematics in the scratch space: the velocity
+    /// change of the world point `p` of the soil edge's body along the unit `t` per unit
+    /// impulse along `t` over a sub-step `h`, with `A = M + h C + h^2 K` the mass matrix
+    /// augmented by the cylinders' damping `C = -J^2 dF/dv` and oil springs (flows held)
+    /// `K = -J^2 dF/dx|flows`, both kept where they resist.
+    fn point_inverse_mass(&mut self, h: f64, p: Vector, t: Vector) -> f64 {
+        let n = self.dynamics.dofs();
+        let mut a = vec![0.0; n * n];
+        self.dynamics.mass_matrix(&self.sc.st, &mut a);
+        if self.params.mechanics.hydraulics {
+            let (_, qd, e) = self.split_state();
+            for (c, cyl) in self.cyls.iter().enumerate() {
+                let k = cylinder_kin(&cyl.geo, &self.sc.st, self.rod_distal[c]);
+                let x = k.l - cyl.geo.closed_length;
+                let v = k.jac * qd[cyl.geo.joint];
+                let ch = cyl.act.chambers(x, [e[2 * c], e[2 * c + 1]]);
+                let rf = cyl.act.rod_force(x, v, &ch);
+                let j = cyl.geo.joint;
+                a[j * n + j] -= k.jac
+                    * k.jac
+                    * (h * rf.df_dv.min(0.0) + h * h * oil_stiffness(&cyl.act, &rf).min(0.0));
+            }
+        }
+        let mut w = vec![0.0; n];
+        self.dynamics
+            .add_point_force(&self.sc.st, self.edge.body, p, t, &mut w);
+        let mut x = w.clone();
+        let mut perm = vec![0; n];
+        if lu_factor(&mut a, n, &mut perm).is_err() {
+            return 0.0;
+        }
+        lu_solve(&a, n, &perm, &mut x);
+        w.iter().zip(&x).map(|(a, b)| a * b).sum()
     }
 
     /// After the sub-step: the work of the soil force over the sub-step, `F . v1 h` with the
-    /// edge velocity at its end (rapier's positions advance with the end velocity).
+    /// edge velocity at its end.
     fn account_soil(&mut self, h: f64) {
-        let st = &mut self.soil_state;
-        if st.force != Vector::ZERO {
-            let (_, v1) = self.world.point(&self.edge);
+        if self.soil_state.force != Vector::ZERO {
+            self.current_kinematics();
+            let (_, v1) = self.sc.st.point(&self.edge);
+            let st = &mut self.soil_state;
             let work = st.force.dot(v1) * h;
             st.power = work / h;
             st.energy -= work;
@@ -1342,51 +1656,38 @@ impl Excavator {
         self.world.kinetic_energy() + self.world.potential_energy()
     }
 
-    /// Generalized gravity torque at each movable joint, N*m, at the current pose.
+    /// Generalized gravity torque at each movable joint, N*m, at the current pose (minus
+    /// the bias of [`TreeDynamics`] at rest).
     pub fn gravity_torques(&self) -> Vec<f64> {
-        (0..self.model.joints.len())
-            .map(|j| {
-                let (o, a) = self.joint_axis(j);
-                (1..self.model.bodies.len())
-                    .filter(|&b| self.model.is_distal(b, j))
-                    .map(|b| {
-                        let rb = self.world.body(b);
-                        let r = rb.center_of_mass() - o;
-                        rb.mass() * self.gravity.dot(a.cross(r))
-                    })
-                    .sum()
-            })
-            .collect()
+        let n = self.dynamics.dofs();
+        let (q, _, _) = self.split_state();
+        let mut st = TreeState::default();
+        self.dynamics.kinematics(q, &vec![0.0; n], &mut st);
+        let mut b = vec![0.0; n];
+        self.dynamics.bias(&st, &mut b);
+        b.iter().map(|x| -x).collect()
     }
 
-    /// World point on and direction of joint `j`'s axis.
-    fn joint_axis(&self, j: usize) -> (Vector, Vector) {
-        let joint = &self.model.joints[j];
-        let pose = self.world.pose(joint.child);
-        (pose.translation, pose.rotation * joint.axis)
-    }
-
-    fn kin(&self, i: usize) -> Kin {
-        let c = &self.cyls[i];
-        let (pb, vb) = self.world.point(&c.geo.base);
-        let (pr, vr) = self.world.point(&c.geo.rod);
-        let d = pr - pb;
-        let l = d.length();
-        let u = d / l;
-        let (o, a) = self.joint_axis(c.geo.joint);
-        let jac = if self.model.is_distal(c.geo.rod.body, c.geo.joint) {
-            u.dot(a.cross(pr - o))
-        } else {
-            -u.dot(a.cross(pb - o))
-        };
-        Kin {
-            l,
-            ldot: u.dot(vr - vb),
-            u,
-            pb,
-            pr,
-            jac,
+    /// The coupled state after a step: the cylinders' outputs, the actuators' chamber
+    /// volumes, and rapier's bodies.
+    fn finish_state(&mut self) {
+        self.current_kinematics();
+        let hyd = self.params.mechanics.hydraulics;
+        let n = self.dynamics.dofs();
+        for (c, cyl) in self.cyls.iter_mut().enumerate() {
+            let k = cylinder_kin(&cyl.geo, &self.sc.st, self.rod_distal[c]);
+            let e = [self.y[2 * n + 2 * c], self.y[2 * n + 2 * c + 1]];
+            cyl.x = k.l - cyl.geo.closed_length;
+            cyl.v = k.jac * self.y[n + cyl.geo.joint];
+            cyl.act.set_chamber_volumes(e);
+            cyl.force = if hyd {
+                let ch = cyl.act.chambers(cyl.x, e);
+                cyl.act.rod_force(cyl.x, cyl.v, &ch)
+            } else {
+                zero_force()
+            };
         }
+        self.world.set_state(&self.y[..n], &self.sc.st);
     }
 
     fn update_outputs(&mut self) {
@@ -1399,7 +1700,7 @@ impl Excavator {
             }
         }
         for j in 0..self.model.joints.len() {
-            self.outputs[k] = self.world.joint_position(j);
+            self.outputs[k] = self.y[j];
             k += 1;
         }
         let st = &self.soil_state;
@@ -1440,28 +1741,28 @@ impl Plant for Excavator {
         for p in &mut self.pairs {
             p.active = false;
         }
+        let n = self.dynamics.dofs();
+        self.y.fill(0.0);
+        self.y[..n].copy_from_slice(&self.initial_q);
         let tau = self.gravity_torques();
         let level = self
             .params
             .initial
             .pressure_level
             .unwrap_or(0.5 * (self.supply.pressure + self.supply.return_pressure));
-        for i in 0..self.cyls.len() {
-            let k = self.kin(i);
-            let c = &mut self.cyls[i];
-            c.x = k.l - c.geo.closed_length;
-            c.v = 0.0;
+        self.current_kinematics();
+        for (i, c) in self.cyls.iter_mut().enumerate() {
+            let k = cylinder_kin(&c.geo, &self.sc.st, self.rod_distal[i]);
+            let x = k.l - c.geo.closed_length;
             // static balance: J F + tau_g = 0 at the cylinder's joint
             let hold = -tau[c.geo.joint] / k.jac;
             *c.act.faults_mut() = Default::default();
-            c.act.reset(c.x, hold, level);
-            c.force = if self.params.mechanics.hydraulics {
-                let ch = c.act.chambers(c.x, c.act.chamber_volumes());
-                c.act.rod_force(c.x, 0.0, &ch)
-            } else {
-                zero_force()
-            };
+            c.act.reset(x, hold, level);
+            let e = c.act.chamber_volumes();
+            self.y[2 * n + 2 * i] = e[0];
+            self.y[2 * n + 2 * i + 1] = e[1];
         }
+        self.finish_state();
         self.update_outputs();
     }
 
@@ -1473,87 +1774,70 @@ impl Plant for Excavator {
         let hyd = self.params.mechanics.hydraulics;
         let soil = self.params.soil.enabled;
         let supply = self.supply();
-        let max_sub = self.params.solver.max_substep;
-        let n = substeps(dt, max_sub);
+        let n = substeps(dt, self.params.solver.max_substep);
         let h = dt / n as f64;
         for (i, f) in self.f_ext.iter_mut().enumerate() {
             *f = inputs[2 * i + 1];
         }
-        let mut kins = Vec::with_capacity(self.cyls.len());
+        let targets: Vec<f64> = self
+            .cyls
+            .iter_mut()
+            .enumerate()
+            .map(|(i, c)| c.act.command(inputs[2 * i]))
+            .collect();
+        let mut y = std::mem::take(&mut self.y);
+        let mut sc = std::mem::take(&mut self.sc);
         for _ in 0..n {
-            self.world.clear_forces();
-            kins.clear();
-            for i in 0..self.cyls.len() {
-                let k = self.kin(i);
-                let (rod_body, base_body, f) = {
-                    let c = &self.cyls[i];
-                    let (kx, cv) = if hyd {
-                        (
-                            oil_stiffness(&c.act, &c.force).min(0.0),
-                            c.force.df_dv.min(0.0),
-                        )
-                    } else {
-                        (0.0, 0.0)
-                    };
-                    let f = if hyd {
-                        // mid-sub-step force: the valve flows' share of dF/dt, half a step on
-                        let x = k.l - c.geo.closed_length;
-                        let e = c.act.chamber_volumes();
-                        let ev = c
-                            .act
-                            .hydraulics(x, k.ldot, e, c.act.spool_opening(), &supply);
-                        let cyl = c.act.cylinder();
-                        let flows = [
-                            ev.de[0] + cyl.cap_area() * k.ldot,
-                            ev.de[1] - cyl.rod_area() * k.ldot,
-                        ];
-                        let rate = c.force.df_de[0] * flows[0] + c.force.df_de[1] * flows[1];
-                        c.force.total - cv * k.ldot + 0.5 * h * rate
-                    } else {
-                        0.0
-                    } - self.f_ext[i];
-                    let j2 = k.jac * k.jac;
-                    let q = self.world.joint_position(c.geo.joint);
-                    self.world
-                        .set_joint_spring_damper(c.geo.joint, -kx * j2, q, -cv * j2);
-                    (c.geo.rod.body, c.geo.base.body, f)
-                };
-                // equal and opposite pin forces along the axis, + pushes the pins apart
-                self.world.add_force_at_point(rod_body, k.u * f, k.pr);
-                self.world.add_force_at_point(base_body, -k.u * f, k.pb);
-                kins.push(k);
+            for (c, cyl) in self.cyls.iter_mut().enumerate() {
+                let s0 = cyl.act.spool_opening();
+                cyl.act.advance_spool(h, targets[c]);
+                self.spool[c] = [s0, cyl.act.spool_opening()];
             }
             if soil {
+                self.y = y;
+                self.sc = sc;
                 self.apply_soil(h);
+                y = std::mem::take(&mut self.y);
+                sc = std::mem::take(&mut self.sc);
             }
-            self.world.step(h);
+            let rhs = Rhs {
+                dynamics: &self.dynamics,
+                cyls: &self.cyls,
+                rod_distal: &self.rod_distal,
+                supply,
+                hydraulics: hyd,
+                spool: &self.spool,
+                f_ext: &self.f_ext,
+                tau_held: &self.tau_soil,
+                damping: self.params.mechanics.joint_damping,
+                limits: &self.limits,
+            };
+            let res = self.ros2.step(&mut y, h, |stage, y, jac, f| {
+                rhs.eval(stage, y, jac, f, &mut sc)
+            });
+            if let Err(source) = res {
+                self.y = y;
+                self.sc = sc;
+                return Err(StepError::Solver {
+                    time: self.time,
+                    source,
+                });
+            }
             if soil {
+                self.y = y;
+                self.sc = sc;
                 self.account_soil(h);
-            }
-            for i in 0..self.cyls.len() {
-                let k1 = self.kin(i);
-                let k0 = kins[i];
-                let c = &mut self.cyls[i];
-                let motion = RodMotion {
-                    x0: k0.l - c.geo.closed_length,
-                    v0: k0.ldot,
-                    x1: k1.l - c.geo.closed_length,
-                    v1: k1.ldot,
-                };
-                if hyd {
-                    c.force = c
-                        .act
-                        .step_with_motion(h, inputs[2 * i], &supply, motion, max_sub)
-                        .map_err(|source| StepError::Solver {
-                            time: self.time,
-                            source,
-                        })?;
-                }
-                c.x = motion.x1;
-                c.v = motion.v1;
+                y = std::mem::take(&mut self.y);
+                sc = std::mem::take(&mut self.sc);
             }
         }
+        self.y = y;
+        self.sc = sc;
+        if !self.y.iter().all(|v| v.is_finite()) {
+            return Err(StepError::NonFiniteState { time: self.time });
+        }
         self.time += dt;
+        self.finish_state();
         if self.params.collisions.enabled {
             self.detect_collisions();
         }

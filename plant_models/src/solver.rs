@@ -30,6 +30,10 @@
 //! * one Jacobian, one LU of an N x N matrix and two right-hand sides per step, fixed step,
 //!   no iteration: the cost is deterministic and small enough for 2000x real time.
 //!
+//! [`ros2_step`] takes a state of compile-time size (`bench_cylinder`: 4); [`Ros2Workspace`]
+//! is the same method for a size known at run time (`excavator`: joints and cylinders
+//! from the URDF and the parameter file), without allocations per step.
+//!
 //! Positivity, which Verwer's `gamma` protects, is not needed here: chamber states are
 //! excess volumes that may legitimately go negative (voids); the pressure computed from
 //! them is positive by construction.
@@ -87,7 +91,151 @@ pub fn ros2_step<const N: usize>(
     Ok(())
 }
 
-/// LU factorisation with partial pivoting of a small dense matrix.
+/// Advances `y` by one ROS2 step of size `h`, for a state whose size is known only at run
+/// time (the multibody plants: joints and cylinders come from the URDF and the parameter
+/// file). The same method as [`ros2_step`]; the workspace keeps the step free of
+/// allocations.
+#[derive(Debug, Clone, Default)]
+pub struct Ros2Workspace {
+    n: usize,
+    w: Vec<f64>,
+    perm: Vec<usize>,
+    k1: Vec<f64>,
+    k2: Vec<f64>,
+    y2: Vec<f64>,
+}
+
+impl Ros2Workspace {
+    /// A workspace for states of `n` components.
+    pub fn new(n: usize) -> Self {
+        Self {
+            n,
+            w: vec![0.0; n * n],
+            perm: vec![0; n],
+            k1: vec![0.0; n],
+            k2: vec![0.0; n],
+            y2: vec![0.0; n],
+        }
+    }
+
+    /// The state size.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// Whether the state is empty.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// One ROS2 step of `y` (length [`len`](Self::len)).
+    ///
+    /// `rhs(stage, y, jac, f)` writes `f(y)` into `f` and, when `jac` is `Some`, `df/dy`
+    /// row-major (`jac[i * n + j] = df_i/dy_j`; it arrives zeroed). The Jacobian is
+    /// requested once per step, at [`Stage::Start`].
+    pub fn step(
+        &mut self,
+        y: &mut [f64],
+        h: f64,
+        mut rhs: impl FnMut(Stage, &[f64], Option<&mut [f64]>, &mut [f64]),
+    ) -> Result<(), SingularMatrix> {
+        let n = self.n;
+        assert_eq!(y.len(), n, "state size");
+        self.w.fill(0.0);
+        rhs(Stage::Start, y, Some(&mut self.w), &mut self.k1);
+        let gh = -GAMMA * h;
+        for i in 0..n {
+            for x in &mut self.w[i * n..(i + 1) * n] {
+                *x *= gh;
+            }
+            self.w[i * n + i] += 1.0;
+        }
+        lu_factor(&mut self.w, n, &mut self.perm)?;
+        lu_solve(&self.w, n, &self.perm, &mut self.k1);
+        for ((y2, y), k1) in self.y2.iter_mut().zip(y.iter()).zip(&self.k1) {
+            *y2 = y + h * k1;
+        }
+        rhs(Stage::End, &self.y2, None, &mut self.k2);
+        for i in 0..n {
+            self.k2[i] -= 2.0 * self.k1[i];
+        }
+        lu_solve(&self.w, n, &self.perm, &mut self.k2);
+        for ((y, k1), k2) in y.iter_mut().zip(&self.k1).zip(&self.k2) {
+            *y += h * (1.5 * k1 + 0.5 * k2);
+        }
+        Ok(())
+    }
+}
+
+/// In-place LU factorisation with partial pivoting of the row-major `n x n` matrix `a`
+/// (unit lower and upper factors stored together; `piv[k]` receives the row swapped with
+/// row `k` at elimination step `k`, as LAPACK's `getrf`).
+#[inline]
+pub fn lu_factor(a: &mut [f64], n: usize, piv: &mut [usize]) -> Result<(), SingularMatrix> {
+    let a = &mut a[..n * n];
+    for k in 0..n {
+        let mut p = k;
+        let mut best = a[k * n + k].abs();
+        for i in k + 1..n {
+            let v = a[i * n + k].abs();
+            if v > best {
+                best = v;
+                p = i;
+            }
+        }
+        if best == 0.0 || !best.is_finite() {
+            return Err(SingularMatrix);
+        }
+        piv[k] = p;
+        let (top, bottom) = a.split_at_mut((k + 1) * n);
+        let row_k = &mut top[k * n..];
+        if p != k {
+            row_k.swap_with_slice(&mut bottom[(p - k - 1) * n..(p - k) * n]);
+        }
+        let row_k = &*row_k;
+        let inv = 1.0 / row_k[k];
+        for row_i in bottom.chunks_exact_mut(n) {
+            let l = row_i[k] * inv;
+            row_i[k] = l;
+            if l != 0.0 {
+                for (x, y) in row_i[k + 1..].iter_mut().zip(&row_k[k + 1..]) {
+                    *x -= l * y;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Solves `A x = b` in place (`b` becomes `x`) with the factors of [`lu_factor`].
+#[inline]
+pub fn lu_solve(a: &[f64], n: usize, piv: &[usize], b: &mut [f64]) {
+    let b = &mut b[..n];
+    for (k, &p) in piv.iter().enumerate().take(n) {
+        b.swap(k, p);
+    }
+    for i in 0..n {
+        let (done, rest) = b.split_at_mut(i);
+        let s = a[i * n..i * n + i]
+            .iter()
+            .zip(done.iter())
+            .fold(rest[0], |s, (l, x)| s - l * x);
+        rest[0] = s;
+    }
+    for i in (0..n).rev() {
+        let row = &a[i * n..(i + 1) * n];
+        let (head, tail) = b.split_at_mut(i + 1);
+        let s = row[i + 1..]
+            .iter()
+            .zip(tail.iter())
+            .fold(head[i], |s, (u, x)| s - u * x);
+        head[i] = s / row[i];
+    }
+}
+
+/// LU factorisation with partial pivoting of a small dense matrix of compile-time size
+/// (the `ros2_step` path: arrays the compiler unrolls, measurably faster for
+/// `bench_cylinder`'s 4 x 4 than [`lu_factor`] on a slice).
 #[derive(Debug, Clone)]
 struct Lu<const N: usize> {
     a: [[f64; N]; N],
@@ -195,6 +343,41 @@ mod tests {
         }
         // the stiff component is damped, not amplified, at huge h*lambda
         assert!(run(1e-3, 0.01, true)[2].abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_run_time_sized_step_is_the_same_method() {
+        // the oscillator of `run` through both entry points: bit for bit the same
+        let (w, z, stiff) = (210.0, 0.07, -5e4);
+        let f = |y: &[f64]| [y[1], -w * w * y[0] - 2.0 * z * w * y[1], stiff * y[2]];
+        let jac = [
+            [0.0, 1.0, 0.0],
+            [-w * w, -2.0 * z * w, 0.0],
+            [0.0, 0.0, stiff],
+        ];
+        let mut a = [1.0, 0.0, 1.0];
+        let mut b = a.to_vec();
+        let mut ws = Ros2Workspace::new(3);
+        for _ in 0..100 {
+            ros2_step(&mut a, 1e-4, |_, y, j| {
+                if let Some(j) = j {
+                    *j = jac;
+                }
+                f(y)
+            })
+            .unwrap();
+            ws.step(&mut b, 1e-4, |_, y, j, out| {
+                if let Some(j) = j {
+                    j.copy_from_slice(jac.as_flattened());
+                }
+                out.copy_from_slice(&f(y));
+            })
+            .unwrap();
+        }
+        assert_eq!(
+            a.map(f64::to_bits).to_vec(),
+            b.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        );
     }
 
     #[test]

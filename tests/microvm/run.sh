@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # The SocketCAN test: boots Debian's kernel under qemu (software emulation, no KVM
 # needed) with an initramfs holding busybox, the can/can-raw/can-dev/vcan modules,
-# can-utils and the project's release binaries; the VM creates vcan0 (classical) and
+# can-utils and the project's binaries (the dev profile `cargo test` has built: its
+# dependencies are optimised, and no second build of everything is needed); the VM creates vcan0 (classical) and
 # vcan1 (CAN FD, mtu 72), runs the checks of tests/microvm/checks.sh and powers off.
 #
 #   tests/microvm/run.sh              # build, boot, check; exit 0 only if every check passed
-#   tests/microvm/run.sh --no-build   # use the binaries already in target/release
+#   tests/microvm/run.sh --no-build   # use the binaries already in target/debug
 #   tests/microvm/run.sh --keep       # keep the staged initramfs tree (target/microvm/root)
 #
 # Environment: HIL_MICROVM_WORK (staging directory, default target/microvm: give two
@@ -104,10 +105,10 @@ done
 # --- 3. project binaries --------------------------------------------------------------
 mkdir -p "$work"
 if [ $build -eq 1 ]; then
-  say "cargo build --release --bin hil --bin bench-controller"
-  cargo build --release --bin hil --bin bench-controller || die "cargo build failed"
-  say "cargo test --release -p bench_can --test it --no-run"
-  cargo test --release -p bench_can --test it --no-run --message-format=json >"$work/build.json" \
+  say "cargo build --bin hil --bin bench-controller"
+  cargo build --bin hil --bin bench-controller || die "cargo build failed"
+  say "cargo test -p bench_can --test it --no-run"
+  cargo test -p bench_can --test it --no-run --message-format=json >"$work/build.json" \
     || die "cargo test --no-run failed"
 fi
 if [ $build -eq 1 ]; then
@@ -117,12 +118,12 @@ else
   # The newest it-* test binary that has the vcan:: tests (other crates have an `it` too).
   # grep reads all of --list: `grep -q` would stop early, the binary would die of SIGPIPE
   # and pipefail would call the match a failure.
-  itbin=$(ls -1t target/release/deps/it-* 2>/dev/null | grep -v '\.d$' \
+  itbin=$(ls -1t target/debug/deps/it-* 2>/dev/null | grep -v '\.d$' \
     | while read -r f; do "$f" --list 2>/dev/null | grep '^vcan::' >/dev/null && echo "$f" && break; done || true)
 fi
 [ -x "${itbin:-}" ] || die "bench_can's integration-test binary not found (cargo test -p bench_can --test it --no-run)"
 for b in hil bench-controller; do
-  [ -x "target/release/$b" ] || die "target/release/$b missing (cargo build --release --bin $b)"
+  [ -x "target/debug/$b" ] || die "target/debug/$b missing (cargo build --bin $b)"
 done
 
 # --- 4. the initramfs -------------------------------------------------------------------
@@ -159,8 +160,8 @@ for t in candump cansend cangen canplayer; do
   put_bin "$(command -v $t)" "/usr/bin/$t"
 done
 put_bin /usr/sbin/ip /usr/sbin/ip # iproute2: busybox ip cannot `type vcan`
-put_bin "$root/target/release/hil" /usr/bin/hil
-put_bin "$root/target/release/bench-controller" /usr/bin/bench-controller
+put_bin "$root/target/debug/hil" /usr/bin/hil
+put_bin "$root/target/debug/bench-controller" /usr/bin/bench-controller
 put_bin "$itbin" /usr/bin/bench_can-it
 
 : >"$stage/lib/modules/load.list"

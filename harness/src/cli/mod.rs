@@ -12,6 +12,7 @@ mod check;
 mod exit;
 mod identify;
 mod paper;
+mod rerun;
 mod run;
 mod signals;
 mod tune;
@@ -65,6 +66,10 @@ enum Command {
     /// Reproduce the paper's comparison: PID, PSO-SMBC, PSO-NNDO-SMBC on its four cases.
     #[command(after_help = EXIT_CODES)]
     Paper(paper::Args),
+    /// Build the rerun recording of a finished run from its files (default:
+    /// recording.rrd in the run directory), or stream it to a viewer.
+    #[command(after_help = EXIT_CODES)]
+    View(rerun::ViewArgs),
 }
 
 fn run(cli: Cli) -> CliResult {
@@ -76,6 +81,7 @@ fn run(cli: Cli) -> CliResult {
         Command::Identify(a) => identify::run(a),
         Command::Tune(a) => tune::run(a),
         Command::Paper(a) => paper::run(a),
+        Command::View(a) => rerun::view(a),
     }
 }
 

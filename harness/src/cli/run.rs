@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use harness::realtime::{self, RealtimeOptions};
+use harness::realtime;
 use harness::report;
 use harness::runner::{self, RunError, RunOptions};
 use harness::scenario::{Mode, Overrides, Scenario};
@@ -39,12 +39,16 @@ pub struct Args {
     /// controller) or `realtime` (wall-clock deadlines; see docs/realtime.md).
     #[arg(long, value_name = "MODE")]
     pub mode: Option<String>,
-    /// Real time: spin this long before each deadline instead of sleeping, µs.
-    #[arg(long, value_name = "US", default_value_t = realtime::DEFAULT_SPIN.as_micros() as u64)]
-    pub spin_us: u64,
-    /// Real time: SCHED_FIFO priority of the harness (1-99), or `none` (normal scheduler).
-    #[arg(long, value_name = "N|none", default_value = "80", value_parser = priority)]
-    pub rt_priority: Opt<i32>,
+    // The real-time flags override the scenario's `[realtime]` table field by field; a
+    // flag not given leaves the file's value (or the default) in force.
+    /// Real time: spin this long before each deadline instead of sleeping, µs [default:
+    /// 200].
+    #[arg(long, value_name = "US")]
+    pub spin_us: Option<u64>,
+    /// Real time: SCHED_FIFO priority of the harness (1-99), or `none` (normal scheduler)
+    /// [default: 80].
+    #[arg(long, value_name = "N|none", value_parser = priority)]
+    pub rt_priority: Option<Opt<i32>>,
     /// Real time: CPU to pin the harness to, or `none` [default: the last CPU it may use].
     #[arg(long, value_name = "N|none", value_parser = cpu)]
     pub cpu: Option<Opt<usize>>,
@@ -53,12 +57,15 @@ pub struct Args {
     #[arg(long, value_name = "N|none", value_parser = cpu)]
     pub controller_cpu: Option<Opt<usize>>,
     /// Real time: SCHED_FIFO priority of the controller process (1-99), or `none` (it keeps
-    /// the normal scheduler).
-    #[arg(long, value_name = "N|none", default_value = "70", value_parser = priority)]
-    pub controller_rt_priority: Opt<i32>,
+    /// the normal scheduler) [default: 70].
+    #[arg(long, value_name = "N|none", value_parser = priority)]
+    pub controller_rt_priority: Option<Opt<i32>>,
     /// Real time: do not lock memory (mlockall).
     #[arg(long)]
     pub no_mlock: bool,
+    #[arg(long, value_name = "SINK", num_args = 0..=1, default_missing_value = "save",
+          action = clap::ArgAction::Append, help = super::rerun::HELP)]
+    pub rerun: Vec<String>,
 }
 
 /// A value or `none`.
@@ -77,7 +84,7 @@ fn none_or<T: std::str::FromStr>(s: &str) -> Result<Opt<T>, String> {
 fn priority(s: &str) -> Result<Opt<i32>, String> {
     let p = none_or::<i32>(s)?;
     match p.0 {
-        Some(v) if !(1..=99).contains(&v) => Err(format!(
+        Some(v) if !realtime::PRIORITIES.contains(&v) => Err(format!(
             "`{s}`: SCHED_FIFO priorities are 1 to 99 (or `none`)"
         )),
         _ => Ok(p),
@@ -89,22 +96,16 @@ fn cpu(s: &str) -> Result<Opt<usize>, String> {
 }
 
 impl Args {
-    /// The real-time options these flags ask for.
-    fn realtime(&self) -> RealtimeOptions {
-        let mut o = RealtimeOptions {
-            spin: std::time::Duration::from_micros(self.spin_us),
-            ..RealtimeOptions::default()
-        };
-        o.request.priority = self.rt_priority.0;
-        o.request.controller_priority = self.controller_rt_priority.0;
-        if let Some(c) = self.cpu {
-            o.request.cpu = c.0;
+    /// The real-time settings these flags ask for (those not given: unset).
+    fn realtime(&self) -> realtime::Settings {
+        realtime::Settings {
+            spin_us: self.spin_us,
+            rt_priority: self.rt_priority.map(|p| p.0),
+            cpu: self.cpu.map(|c| c.0),
+            controller_cpu: self.controller_cpu.map(|c| c.0),
+            controller_rt_priority: self.controller_rt_priority.map(|p| p.0),
+            mlock: self.no_mlock.then_some(false),
         }
-        if let Some(c) = self.controller_cpu {
-            o.request.controller_cpu = c.0;
-        }
-        o.request.mlock = !self.no_mlock;
-        o
     }
 }
 
@@ -195,6 +196,13 @@ pub fn run(a: Args) -> CliResult {
         prepared.scenario.file.bus,
         out.display()
     );
+    // The flags over the scenario's `[realtime]`, the defaults under both.
+    let rt = a
+        .realtime()
+        .over(prepared.scenario.file.realtime.settings())
+        .options();
+    // Opened before the run: an unwritable recording is refused before anything starts.
+    let live = super::rerun::Live::start(&a.rerun, &prepared, &out)?;
     let progress = Progress::new();
     let on_tick = |done: u64, total: u64| progress.tick(done, total);
     let result = runner::run_with(
@@ -202,11 +210,12 @@ pub fn run(a: Args) -> CliResult {
         &RunOptions {
             stop: Some(stop.flag()),
             progress: Some(&on_tick),
+            observer: live.as_ref().map(|l| l.observer()),
         },
-        &a.realtime(),
+        &rt,
     );
     progress.finish();
-    let report = match result {
+    let mut report = match result {
         Ok(r) => r,
         Err(e @ RunError::Supervise(_)) => {
             return Err(Failure {
@@ -220,6 +229,9 @@ pub fn run(a: Args) -> CliResult {
         Err(e @ RunError::Bus(_)) => return Err(e).input(),
         Err(e) => return Err(e).internal(),
     };
+    if let Some(live) = live {
+        live.finish(&mut report);
+    }
     report::write(&report, &out).internal()?;
     print!("{}", report::summary(&report));
     if let Some(rt) = &report.realtime {

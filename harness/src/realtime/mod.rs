@@ -10,6 +10,11 @@
 //! how late it woke, when the sensors left and the command came back, and how long the
 //! plant's step took ([`stats`]); the summary goes into `report.json` as `realtime`.
 //!
+//! What to ask for comes from two places, merged as [`Settings`]: the scenario's
+//! `[realtime]` table (a bench's timing set-up belongs with the test it was tuned for) and
+//! `hil run`'s flags, which override it field by field; what neither sets keeps the
+//! defaults of [`RealtimeOptions::default`].
+//!
 //! User documentation: `docs/realtime.md`.
 
 pub mod pacing;
@@ -24,6 +29,9 @@ pub use stats::{Histogram, RealtimeReport, TickTimes};
 
 /// Default spin window before each deadline.
 pub const DEFAULT_SPIN: Duration = Duration::from_micros(200);
+
+/// The `SCHED_FIFO` priorities Linux offers (`sched_get_priority_min/max`).
+pub const PRIORITIES: std::ops::RangeInclusive<i32> = 1..=99;
 
 /// How a real-time run paces and schedules itself (ignored in lockstep).
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -40,6 +48,56 @@ impl Default for RealtimeOptions {
             spin: DEFAULT_SPIN,
             request: Request::default(),
         }
+    }
+}
+
+/// Real-time settings of which any may be left unset, so that layers can be merged: the
+/// scenario's `[realtime]` table, then the command-line flags over it ([`Settings::over`]),
+/// then the defaults for what is still unset ([`Settings::options`]). Each field is named
+/// after its `hil run` flag. `Some(None)` is an explicit `none` (do not ask for it),
+/// `None` is "not set here".
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Settings {
+    /// `--spin-us`: the spin window before each deadline, µs.
+    pub spin_us: Option<u64>,
+    /// `--rt-priority`: the harness's `SCHED_FIFO` priority, or `none`.
+    pub rt_priority: Option<Option<i32>>,
+    /// `--cpu`: the harness's CPU, or `none`.
+    pub cpu: Option<Option<usize>>,
+    /// `--controller-cpu`: the controller's CPU, or `none`.
+    pub controller_cpu: Option<Option<usize>>,
+    /// `--controller-rt-priority`: the controller's `SCHED_FIFO` priority, or `none`.
+    pub controller_rt_priority: Option<Option<i32>>,
+    /// `--no-mlock` (`false`): whether to lock memory.
+    pub mlock: Option<bool>,
+}
+
+impl Settings {
+    /// These settings over `base`: each field set here wins, the others are `base`'s.
+    pub fn over(self, base: Settings) -> Settings {
+        Settings {
+            spin_us: self.spin_us.or(base.spin_us),
+            rt_priority: self.rt_priority.or(base.rt_priority),
+            cpu: self.cpu.or(base.cpu),
+            controller_cpu: self.controller_cpu.or(base.controller_cpu),
+            controller_rt_priority: self.controller_rt_priority.or(base.controller_rt_priority),
+            mlock: self.mlock.or(base.mlock),
+        }
+    }
+
+    /// The options to run with: what is set here, [`RealtimeOptions::default`] for the rest.
+    pub fn options(&self) -> RealtimeOptions {
+        let mut o = RealtimeOptions::default();
+        if let Some(us) = self.spin_us {
+            o.spin = Duration::from_micros(us);
+        }
+        let r = &mut o.request;
+        r.priority = self.rt_priority.unwrap_or(r.priority);
+        r.cpu = self.cpu.unwrap_or(r.cpu);
+        r.controller_cpu = self.controller_cpu.unwrap_or(r.controller_cpu);
+        r.controller_priority = self.controller_rt_priority.unwrap_or(r.controller_priority);
+        r.mlock = self.mlock.unwrap_or(r.mlock);
+        o
     }
 }
 
@@ -146,5 +204,39 @@ impl Clock {
         let times = self.times;
         drop(self.applied);
         RealtimeReport::new(spin_us, granted, refused, &times, latency_us)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_layer_field_by_field_over_the_defaults() {
+        let file = Settings {
+            spin_us: Some(50),
+            rt_priority: Some(None),
+            cpu: Some(Some(3)),
+            mlock: Some(false),
+            ..Settings::default()
+        };
+        let flags = Settings {
+            spin_us: Some(70),
+            cpu: Some(None),
+            controller_rt_priority: Some(Some(60)),
+            ..Settings::default()
+        };
+        let o = flags.over(file).options();
+        let d = RealtimeOptions::default();
+        assert_eq!(o.spin, Duration::from_micros(70), "the flag wins");
+        assert_eq!(o.request.priority, None, "the file's `none`, no flag");
+        assert_eq!(o.request.cpu, None, "the flag's `none` over the file's 3");
+        assert_eq!(o.request.controller_priority, Some(60));
+        assert!(!o.request.mlock, "the file's");
+        assert_eq!(
+            o.request.controller_cpu, d.request.controller_cpu,
+            "neither"
+        );
+        assert_eq!(Settings::default().options(), d);
     }
 }

@@ -244,6 +244,7 @@ pub fn markdown(r: &Report) -> String {
             "frames from the controller",
             c.frames_from_controller.to_string(),
         ),
+        ("frames from other nodes", c.frames_from_others.to_string()),
         ("bus load", format!("{:.2} %", c.bus_load_percent)),
         ("deadline misses", c.deadline_misses.to_string()),
         ("frames lost", c.frames_lost.to_string()),

@@ -9,7 +9,8 @@
 //!
 //! 1. [`Scenario::load`]: syntax, types, unknown and missing fields, values (period > 0,
 //!    duration > 0, timeouts > 0, finite reference parameters), the mode (`lockstep`
-//!    or `realtime`), the fault schedule
+//!    or `realtime`), the real-time settings (`[realtime]`: priorities, CPUs; see
+//!    [`realtime`]), the fault schedule
 //!    (`[[faults]]`: layer, kind, each kind's fields, windows; see [`faults`]).
 //! 2. [`Scenario::prepare`]: the things that need the world — the plant is built from the
 //!    registry with its parameter file, the wiring is checked (every referenced cylinder
@@ -24,6 +25,7 @@
 //! run. A CI job should get exit 2 and a line it can click.
 
 pub mod faults;
+pub mod realtime;
 pub mod signal;
 
 use std::collections::BTreeMap;
@@ -36,6 +38,7 @@ use plant_models::config::{FieldError, Validator};
 use plant_models::{ConfigError, ParamDoc, Plant, Registry, RegistryError};
 
 pub use faults::{FaultSchedule, PlantFault};
+pub use realtime::RealtimeSection;
 pub use signal::{CsvError, CsvTrajectory, Disturbance, Reference, Sample, StepPoint};
 
 /// Why a scenario cannot run. Every variant is the user's input (exit 2).
@@ -276,6 +279,10 @@ pub struct ScenarioFile {
     /// `[[faults]]`: the fault schedule, checked into [`Scenario::faults`].
     #[serde(default)]
     pub faults: Vec<toml::Table>,
+    /// `[realtime]`: scheduling and pacing of a real-time run (`hil run`'s flags override
+    /// it; ignored in lockstep).
+    #[serde(default)]
+    pub realtime: RealtimeSection,
 }
 
 fn default_bus() -> String {
@@ -454,6 +461,7 @@ impl Scenario {
                 });
             }
         });
+        v.section("realtime", |v| file.realtime.validate(v));
         v.finish().map_err(|e| doc.field_error(e))?;
         // Files a reference reads (`kind = "csv"`), relative to the scenario file.
         let dir = scenario_dir(path);
@@ -755,13 +763,14 @@ fn scenario_dir(path: &Path) -> PathBuf {
 }
 
 /// Sections of the file: a serde error placed on one of these is inside it.
-const SECTIONS: [&str; 6] = [
+const SECTIONS: [&str; 7] = [
     "plant",
     "controller",
     "reference",
     "disturbance",
     "criteria",
     "faults",
+    "realtime",
 ];
 
 /// Serde reports a missing field at the span of the table that lacks it, which the

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime};
 
-use crate::common::{self, Running, p_controller, run_for, write_scenario};
+use crate::common::{self, Running, p_controller, read, run_for, write_scenario};
 
 const T: Duration = Duration::from_secs(300);
 
@@ -76,10 +76,6 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
-
 fn mtime(p: &Path) -> SystemTime {
     std::fs::metadata(p).and_then(|m| m.modified()).unwrap()
 }
@@ -90,13 +86,7 @@ fn campaign_whole_equals_three_shards_merged() {
     let file = small_campaign(tmp.path(), 0.5);
     let whole = tmp.path().join("whole");
     let d = campaign(&[s(&file), "-j", "2", "--out", s(&whole)]);
-    assert_eq!(
-        d.code,
-        Some(0),
-        "stdout:\n{}\nstderr:\n{}",
-        d.stdout,
-        d.stderr
-    );
+    d.assert_code(0);
     let csv = read(&whole.join("campaign.csv"));
     let rows: Vec<&str> = csv.lines().collect();
     assert_eq!(rows.len(), 1 + 8, "{csv}");

@@ -1,6 +1,7 @@
 //! Running the real `hil` binary: spawn, watch stderr, signal, collect.
 
 use std::io::{BufRead, BufReader, Read};
+use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
 use std::thread::JoinHandle;
@@ -20,6 +21,20 @@ pub struct Done {
     pub stdout: String,
     /// Its stderr.
     pub stderr: String,
+}
+
+impl Done {
+    /// Asserts that `hil` exited with `code`, showing its stdout and stderr if not.
+    #[track_caller]
+    pub fn assert_code(&self, code: i32) {
+        assert_eq!(
+            self.code,
+            Some(code),
+            "stdout:\n{}\nstderr:\n{}",
+            self.stdout,
+            self.stderr
+        );
+    }
 }
 
 /// Runs `hil ARGS` to completion (at most 30 s).
@@ -246,4 +261,74 @@ pub fn ensure_bench_controller() -> std::path::PathBuf {
     }
     assert!(p.is_file(), "{} missing after building it", p.display());
     p
+}
+
+/// Wall time one `hil run` of these tests may take before it is killed and the test fails.
+pub const RUN_TIMEOUT: Duration = Duration::from_secs(120);
+
+/// The bucket step most run tests use, 50 -> 150 mm at 0.2 s (a `[reference.bucket]`
+/// table for `write_scenario`'s body).
+pub const BUCKET_STEP: &str =
+    "[reference.bucket]\nkind = \"step\"\nfrom = 0.05\nto = 0.15\nat = 0.2\n";
+
+/// The arguments of `hil run SCENARIO --out OUT [--controller CMD] EXTRA...`
+/// (`controller` `None`: the scenario's own command line).
+pub fn run_args<'a>(
+    scenario: &'a Path,
+    out: &'a Path,
+    controller: Option<&'a str>,
+    extra: &[&'a str],
+) -> Vec<&'a str> {
+    let mut args = vec![
+        "run",
+        scenario.to_str().expect("UTF-8 scenario path"),
+        "--out",
+        out.to_str().expect("UTF-8 output path"),
+    ];
+    if let Some(c) = controller {
+        args.extend(["--controller", c]);
+    }
+    args.extend_from_slice(extra);
+    args
+}
+
+/// `hil run SCENARIO --out OUT --controller CONTROLLER EXTRA...` to completion (at most
+/// [`RUN_TIMEOUT`]).
+pub fn hil_run(scenario: &Path, out: &Path, controller: &str, extra: &[&str]) -> Done {
+    run_for(
+        &run_args(scenario, out, Some(controller), extra),
+        RUN_TIMEOUT,
+    )
+}
+
+/// [`hil_run`] with the `p_controller` example, no extra arguments to it.
+pub fn hil_run_p(scenario: &Path, out: &Path, extra: &[&str]) -> Done {
+    hil_run(scenario, out, &p_controller_cmd(""), extra)
+}
+
+/// A JSON number of a report (fails the test, showing the value, if it is none).
+#[track_caller]
+pub fn num(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+/// The string field `key` of every object in the JSON array `v`, e.g. the `name` of each
+/// of a report's `criteria[]`.
+#[track_caller]
+pub fn field_strs<'a>(v: &'a serde_json::Value, key: &str) -> Vec<&'a str> {
+    v.as_array()
+        .unwrap_or_else(|| panic!("not an array: {v}"))
+        .iter()
+        .map(|x| {
+            x[key]
+                .as_str()
+                .unwrap_or_else(|| panic!("no string {key} in {x}"))
+        })
+        .collect()
+}
+
+/// A file of a run as text (fails the test naming the file if it cannot be read).
+#[track_caller]
+pub fn read(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }

@@ -13,7 +13,7 @@ use bench_can::protocol::{
 };
 use bench_can::virtual_bus::fresh_name;
 
-use crate::common::{self, Running, p_controller_cmd, report, write_scenario};
+use crate::common::{self, Running, p_controller_cmd, read, report, run_args, write_scenario};
 
 /// `EStop_Req` from an operator's button, in cansend syntax.
 fn estop_frame() -> String {
@@ -43,14 +43,8 @@ fn run_and_estop(dir: &Path, mode: &str) -> (Option<i32>, serde_json::Value, Str
         "[reference.bucket]\nkind = \"sine\"\noffset = 0.1\namplitude = 0.03\nfreq_hz = 0.5\n",
     );
     let out = dir.join("run");
-    let mut hil = Running::spawn(&[
-        "run",
-        sc.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--controller",
-        &p_controller_cmd(""),
-    ]);
+    let ctrl = p_controller_cmd("");
+    let mut hil = Running::spawn(&run_args(&sc, &out, Some(&ctrl), &[]));
     hil.wait_stderr("hil: running", Duration::from_secs(60));
     // Past the controller's start-up, well inside the tick loop.
     std::thread::sleep(Duration::from_millis(700));
@@ -140,7 +134,7 @@ fn check(code: Option<i32>, r: &serde_json::Value, stderr: &str, out: &Path) {
         }
     }
     // Valves centred from the E-stop's tick: the applied command is 0 from there.
-    let csv = std::fs::read_to_string(out.join("signals.csv")).unwrap();
+    let csv = read(&out.join("signals.csv"));
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let cmd = header.iter().position(|h| *h == "bucket_cmd_v").unwrap();

@@ -11,15 +11,13 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
-use std::time::Duration;
 
 use serde_json::Value;
 
 use crate::common::{
-    ensure_bench_controller, p_controller_cmd, report, run_for, workspace, write_scenario,
+    RUN_TIMEOUT, ensure_bench_controller, hil_run, p_controller_cmd, read, report, run_args,
+    run_for, workspace, write_scenario,
 };
-
-const T: Duration = Duration::from_secs(120);
 
 const REFERENCE: &str = "[reference.bucket]\nkind = \"step\"\nfrom = 0.05\nto = 0.08\nat = 0.05\n";
 
@@ -46,17 +44,7 @@ fn run_ctrl(name: &str, faults: &str, controller_line: &str, controller: &str) -
     let tmp = tempfile::tempdir().unwrap();
     let sc = scenario(tmp.path(), name, controller_line, faults);
     let out = tmp.path().join("run");
-    let d = run_for(
-        &[
-            "run",
-            sc.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--controller",
-            controller,
-        ],
-        T,
-    );
+    let d = hil_run(&sc, &out, controller, &[]);
     assert!(
         out.join("report.json").is_file(),
         "no report (exit {:?}); stderr:\n{}",
@@ -264,7 +252,7 @@ fn bus_silence_of_sync_gives_deadline_misses() {
     assert_eq!(ev.len(), 6);
     assert_eq!(ev[0]["id"], "0x010");
     // Six Sync frames are missing from the log.
-    let log = std::fs::read_to_string(f.out.join("bus.log")).unwrap();
+    let log = read(&f.out.join("bus.log"));
     assert_eq!(log.lines().filter(|l| l.contains(" 010#")).count(), 300 - 6);
 }
 
@@ -547,7 +535,7 @@ fn bad_fault_specs_name_file_line_and_field() {
     let tmp = tempfile::tempdir().unwrap();
     for (name, faults, line_text, expected) in cases {
         let sc = scenario(tmp.path(), name, "", faults);
-        let text = std::fs::read_to_string(&sc).unwrap();
+        let text = read(&sc);
         let line = text
             .lines()
             .position(|l| l.trim() == *line_text)
@@ -557,16 +545,9 @@ fn bad_fault_specs_name_file_line_and_field() {
         let out = tmp.path().join(format!("out-{name}"));
         for args in [
             vec!["check", sc.to_str().unwrap()],
-            vec![
-                "run",
-                sc.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-                "--controller",
-                "/bin/true",
-            ],
+            run_args(&sc, &out, Some("/bin/true"), &[]),
         ] {
-            let d = run_for(&args, T);
+            let d = run_for(&args, RUN_TIMEOUT);
             assert_eq!(d.code, Some(2), "{name}: hil {}: {}", args[0], d.stderr);
             assert!(
                 d.stderr.contains(&want),
@@ -588,9 +569,9 @@ fn the_second_of_two_faults_is_named_by_its_index() {
         bus("corrupt", "bits = 0")
     );
     let sc = scenario(tmp.path(), "second", "", &faults);
-    let text = std::fs::read_to_string(&sc).unwrap();
+    let text = read(&sc);
     let line = text.lines().position(|l| l == "bits = 0").unwrap() + 1;
-    let d = run_for(&["check", sc.to_str().unwrap()], T);
+    let d = run_for(&["check", sc.to_str().unwrap()], RUN_TIMEOUT);
     assert_eq!(d.code, Some(2), "{}", d.stderr);
     let want = format!(
         "{}:{line}: faults[1].bits: bits: 0: must be 1 to 512",
@@ -688,7 +669,7 @@ fn a_controller_that_sends_garbage_is_counted_and_the_run_survives() {
 fn the_shipped_fault_scenario_checks() {
     ensure_bench_controller();
     let sc = workspace().join("fixtures/scenarios/bucket_faults.toml");
-    let d = run_for(&["check", sc.to_str().unwrap()], T);
+    let d = run_for(&["check", sc.to_str().unwrap()], RUN_TIMEOUT);
     assert_eq!(d.code, Some(0), "{}\n{}", d.stdout, d.stderr);
     assert!(d.stdout.contains("faults 2 bus + 1 plant"), "{}", d.stdout);
 }

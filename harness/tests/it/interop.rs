@@ -16,7 +16,9 @@ use std::time::{Duration, Instant};
 use bench_can::frame;
 use bench_can::log::LogReader;
 
-use crate::common::{Done, p_controller_cmd, report, run_for, workspace, write_scenario};
+use crate::common::{
+    Done, num, p_controller_cmd, report, run_args, run_for, workspace, write_scenario,
+};
 
 const T: Duration = Duration::from_secs(180);
 
@@ -50,21 +52,16 @@ fn python_controller(py: &Path) -> String {
 
 fn run_python_scenario(py: &Path, out: &Path) -> crate::common::Running {
     let scenario = workspace().join("fixtures/scenarios/bucket_step_python.toml");
-    crate::common::Running::spawn(&[
-        "run",
-        scenario.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--controller",
-        &python_controller(py),
-    ])
-}
-
-fn f(v: &serde_json::Value) -> f64 {
-    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+    let ctrl = python_controller(py);
+    crate::common::Running::spawn(&run_args(&scenario, out, Some(&ctrl), &[]))
 }
 
 /// The pids `hil bus socketcand` says it started (`... (pid N)`).
+/// The controller's stderr in the run directory `out` (empty while it has written none).
+fn controller_stderr(out: &Path) -> String {
+    std::fs::read_to_string(out.join("controller.stderr")).unwrap_or_default()
+}
+
 fn started_pids(stderr: &str) -> Vec<libc::pid_t> {
     stderr
         .lines()
@@ -88,7 +85,7 @@ fn python_can_controller_passes_the_bucket_step_over_socketcand() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
     let d = run_python_scenario(&py, &out).finish(T);
-    let ctl = std::fs::read_to_string(out.join("controller.stderr")).unwrap_or_default();
+    let ctl = controller_stderr(&out);
     assert_eq!(
         d.code,
         Some(0),
@@ -98,11 +95,11 @@ fn python_can_controller_passes_the_bucket_step_over_socketcand() {
     let r = report(&out);
     assert_eq!(r["verdict"], "pass", "{r}");
     // 1000 ticks: 1000 Valve_Cmd, 100 tick heartbeats and the one of start-up.
-    assert_eq!(f(&r["can"]["frames_from_controller"]), 1101.0, "{r}");
-    assert_eq!(f(&r["can"]["deadline_misses"]), 0.0);
-    assert_eq!(f(&r["can"]["alive_gaps"]), 0.0);
+    assert_eq!(num(&r["can"]["frames_from_controller"]), 1101.0, "{r}");
+    assert_eq!(num(&r["can"]["deadline_misses"]), 0.0);
+    assert_eq!(num(&r["can"]["alive_gaps"]), 0.0);
     assert!(
-        f(&r["cylinders"]["bucket"]["mean_abs_error_mm"]) < 30.0,
+        num(&r["cylinders"]["bucket"]["mean_abs_error_mm"]) < 30.0,
         "{r}"
     );
     for want in [
@@ -135,7 +132,7 @@ fn python_can_controller_passes_the_bucket_step_over_socketcand() {
 fn socketcand_addr(out: &Path) -> String {
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
-        let text = std::fs::read_to_string(out.join("controller.stderr")).unwrap_or_default();
+        let text = controller_stderr(out);
         if let Some(line) = text.lines().find(|l| l.contains("(socketcand raw mode)")) {
             let addr = line.split(" on ").nth(1).and_then(|s| s.split(' ').next());
             return addr.expect("an address in the listening line").to_string();
@@ -194,7 +191,7 @@ fn a_misbehaving_socketcand_client_is_logged_and_the_run_goes_on() {
         rogue.write_all(b"< send 020 8 1 2").unwrap();
     }
     let d = run.finish(T);
-    let ctl = std::fs::read_to_string(out.join("controller.stderr")).unwrap_or_default();
+    let ctl = controller_stderr(&out);
     assert_eq!(
         d.code,
         Some(0),
@@ -203,7 +200,7 @@ fn a_misbehaving_socketcand_client_is_logged_and_the_run_goes_on() {
     );
     let r = report(&out);
     assert_eq!(r["verdict"], "pass");
-    assert_eq!(f(&r["can"]["bad_frames"]["unknown_id"]), 0.0, "{r}");
+    assert_eq!(num(&r["can"]["bad_frames"]["unknown_id"]), 0.0, "{r}");
     for want in [
         "client 2 (127.0.0.1:",
         "malformed: '< frobnicate >': unknown command",
@@ -242,17 +239,8 @@ fn python_can_reads_a_runs_bus_log_to_the_same_frames() {
         "[reference.bucket]\nkind = \"step\"\nfrom = 0.05\nto = 0.1\nat = 0.05\n",
     );
     let out = tmp.path().join("run");
-    let d: Done = run_for(
-        &[
-            "run",
-            sc.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--controller",
-            &p_controller_cmd(""),
-        ],
-        T,
-    );
+    let ctrl = p_controller_cmd("");
+    let d: Done = run_for(&run_args(&sc, &out, Some(&ctrl), &[]), T);
     assert_eq!(d.code, Some(0), "{}", d.stderr);
     let log = out.join("bus.log");
     let ours: Vec<String> = LogReader::open(&log)
@@ -286,7 +274,7 @@ fn python_can_reads_a_runs_bus_log_to_the_same_frames() {
         .lines()
         .map(str::to_string)
         .collect();
-    let total = f(&report(&out)["can"]["frames_total"]) as usize;
+    let total = num(&report(&out)["can"]["frames_total"]) as usize;
     assert!(
         total > 500,
         "a 0.2 s run has ~700 frames, the report says {total}"

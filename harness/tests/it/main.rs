@@ -12,6 +12,8 @@ mod interop;
 mod paper;
 mod realtime;
 mod report_md;
+#[cfg(feature = "rerun")]
+mod rerun;
 mod run;
 mod socketcand;
 mod tune;

@@ -6,13 +6,10 @@
 //! is started.
 
 use std::path::Path;
-use std::time::Duration;
 
 use serde_json::Value;
 
-use crate::common::{Done, p_controller_cmd, report, run_for, write_scenario};
-
-const T: Duration = Duration::from_secs(120);
+use crate::common::{BUCKET_STEP, field_strs, hil_run_p, num, report, write_scenario};
 
 fn step(dir: &Path, head: &str) -> std::path::PathBuf {
     write_scenario(
@@ -20,28 +17,11 @@ fn step(dir: &Path, head: &str) -> std::path::PathBuf {
         "rt_step",
         head,
         "",
-        "[reference.bucket]\nkind = \"step\"\nfrom = 0.05\nto = 0.15\nat = 0.2\n\n\
-         [criteria.bucket]\nmax_abs_error_mm = 101.0\nmean_abs_error_mm = 30.0\n\n\
-         [criteria.can]\nbad_frames = 0\n",
+        &format!(
+            "{BUCKET_STEP}\n[criteria.bucket]\nmax_abs_error_mm = 101.0\nmean_abs_error_mm = 30.0\n\n\
+             [criteria.can]\nbad_frames = 0\n"
+        ),
     )
-}
-
-fn hil_run(sc: &Path, out: &Path, extra: &[&str]) -> Done {
-    let mut args = vec![
-        "run",
-        sc.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--controller",
-    ];
-    let ctrl = p_controller_cmd("");
-    args.push(&ctrl);
-    args.extend_from_slice(extra);
-    run_for(&args, T)
-}
-
-fn num(v: &Value) -> f64 {
-    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
 }
 
 fn assert_percentiles(v: &Value, samples: u64) {
@@ -58,14 +38,8 @@ fn a_two_second_real_time_run_reports_its_timing_and_passes() {
     let tmp = tempfile::tempdir().unwrap();
     let sc = step(tmp.path(), "duration = 2.0");
     let out = tmp.path().join("run");
-    let d = hil_run(&sc, &out, &["--mode", "realtime"]);
-    assert_eq!(
-        d.code,
-        Some(0),
-        "stdout:\n{}\nstderr:\n{}",
-        d.stdout,
-        d.stderr
-    );
+    let d = hil_run_p(&sc, &out, &["--mode", "realtime"]);
+    d.assert_code(0);
     let r = report(&out);
     assert_eq!(r["mode"], "realtime");
     assert_eq!(r["verdict"], "pass");
@@ -88,12 +62,7 @@ fn a_two_second_real_time_run_reports_its_timing_and_passes() {
         );
     }
     // What was granted or refused, never silence: each default request is one or the other.
-    let refused: Vec<&str> = rt["refused"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x["what"].as_str().unwrap())
-        .collect();
+    let refused = field_strs(&rt["refused"], "what");
     assert!(
         g["sched_fifo"] == true || refused.contains(&"sched_fifo"),
         "{rt}"
@@ -143,7 +112,7 @@ fn a_two_second_real_time_run_reports_its_timing_and_passes() {
     );
     // Lockstep reports have no `realtime` object.
     let out2 = tmp.path().join("lockstep");
-    let d = hil_run(&sc, &out2, &[]);
+    let d = hil_run_p(&sc, &out2, &[]);
     assert_eq!(d.code, Some(0), "{}", d.stderr);
     assert!(report(&out2).get("realtime").is_none());
 }
@@ -153,7 +122,7 @@ fn refused_requests_are_reported_with_their_errno_and_the_run_goes_on() {
     let tmp = tempfile::tempdir().unwrap();
     let sc = step(tmp.path(), "duration = 0.3\nmode = \"realtime\"");
     let out = tmp.path().join("run");
-    let d = hil_run(
+    let d = hil_run_p(
         &sc,
         &out,
         &[
@@ -190,6 +159,66 @@ fn refused_requests_are_reported_with_their_errno_and_the_run_goes_on() {
     );
 }
 
+/// The scenario's `[realtime]` table is what a run asks for, field by field (each of these
+/// differs from the default request, which would show as granted or refused), and a flag
+/// overrides only its own field.
+#[test]
+fn the_scenarios_realtime_table_is_applied_and_a_flag_overrides_its_field() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = write_scenario(
+        tmp.path(),
+        "rt_table",
+        "duration = 0.3\nmode = \"realtime\"",
+        "",
+        &format!(
+            "{BUCKET_STEP}\n[realtime]\nspin_us = 50\nrt_priority = \"none\"\ncpu = 4000\n\
+             controller_cpu = \"none\"\ncontroller_rt_priority = \"none\"\nmlock = false\n"
+        ),
+    );
+    let from_file = |rt: &Value| {
+        let g = &rt["granted"];
+        assert_eq!(g["sched_fifo"], false, "{rt}");
+        assert!(
+            g["priority"].is_null() && g["controller_priority"].is_null(),
+            "{rt}"
+        );
+        assert!(g["cpu"].is_null() && g["controller_cpu"].is_null(), "{rt}");
+        assert_eq!(g["mlock"], false, "{rt}");
+    };
+
+    let out = tmp.path().join("file");
+    hil_run_p(&sc, &out, &[]).assert_code(0);
+    let rt = report(&out)["realtime"].clone();
+    from_file(&rt);
+    assert_eq!(num(&rt["spin_us"]), 50.0, "{rt}");
+    // CPU 4000 was asked for (and refused), the defaults were not asked for at all.
+    assert_eq!(field_strs(&rt["refused"], "what"), ["cpu"], "{rt}");
+    assert_eq!(rt["refused"][0]["errno"], libc::EINVAL);
+    assert!(
+        rt["refused"][0]["error"]
+            .as_str()
+            .unwrap()
+            .contains("CPU 4000"),
+        "{rt}"
+    );
+
+    let out = tmp.path().join("flags");
+    hil_run_p(&sc, &out, &["--spin-us", "70", "--cpu", "none"]).assert_code(0);
+    let rt = report(&out)["realtime"].clone();
+    from_file(&rt);
+    assert_eq!(num(&rt["spin_us"]), 70.0, "{rt}");
+    assert_eq!(
+        field_strs(&rt["refused"], "what"),
+        Vec::<&str>::new(),
+        "{rt}"
+    );
+
+    // The shipped real-time example and its table pass the checks.
+    let shipped = crate::common::workspace().join("fixtures/scenarios/bucket_step_realtime.toml");
+    let d = crate::common::run(&["check", shipped.to_str().unwrap()]);
+    assert_eq!(d.code, Some(0), "{}", d.stderr);
+}
+
 #[test]
 fn bad_real_time_flags_are_invalid_input() {
     let tmp = tempfile::tempdir().unwrap();
@@ -200,7 +229,7 @@ fn bad_real_time_flags_are_invalid_input() {
         ("--cpu", "one", "expected a number or `none`"),
     ] {
         let out = tmp.path().join("run");
-        let d = hil_run(&sc, &out, &["--mode", "realtime", flag, value]);
+        let d = hil_run_p(&sc, &out, &["--mode", "realtime", flag, value]);
         assert_eq!(d.code, Some(2), "{flag} {value}: {}", d.stderr);
         assert!(d.stderr.contains(message), "{flag} {value}: {}", d.stderr);
     }
@@ -212,7 +241,7 @@ fn a_socketcan_bus_that_cannot_be_opened_is_invalid_input_and_starts_nothing() {
     let sc = step(tmp.path(), "duration = 0.1");
     // No interface name: refused when the scenario is checked, naming the field.
     let out = tmp.path().join("noname");
-    let d = hil_run(&sc, &out, &["--bus", "socketcan:"]);
+    let d = hil_run_p(&sc, &out, &["--bus", "socketcan:"]);
     assert_eq!(d.code, Some(2), "{}", d.stderr);
     assert!(
         d.stderr
@@ -224,7 +253,7 @@ fn a_socketcan_bus_that_cannot_be_opened_is_invalid_input_and_starts_nothing() {
     // the bus is opened, before the controller is started.
     for mode in ["lockstep", "realtime"] {
         let out = tmp.path().join(format!("missing-{mode}"));
-        let d = hil_run(
+        let d = hil_run_p(
             &sc,
             &out,
             &["--bus", "socketcan:hilnosuch0", "--mode", mode],

@@ -3,37 +3,15 @@
 //! and safe-state criteria, and what each of them puts in report.json and junit.xml.
 
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
-use crate::common::{Done, p_controller_cmd, report, run_for, write_scenario};
-
-const T: Duration = Duration::from_secs(120);
-
-fn hil_run(scenario: &Path, out: &Path, extra: &[&str]) -> Done {
-    hil_run_with(scenario, out, &p_controller_cmd(""), extra)
-}
-
-fn hil_run_with(scenario: &Path, out: &Path, controller: &str, extra: &[&str]) -> Done {
-    let mut args = vec![
-        "run",
-        scenario.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--controller",
-        controller,
-    ];
-    args.extend_from_slice(extra);
-    run_for(&args, T)
-}
-
-fn f(v: &serde_json::Value) -> f64 {
-    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
-}
+use crate::common::{
+    field_strs, hil_run, hil_run_p, num, p_controller_cmd, read, report, write_scenario,
+};
 
 /// Parses an SVG (fails if it is not well-formed XML) and returns its `<text>` contents
 /// and the number of points of each `<polyline>`.
 fn svg(path: &Path) -> (Vec<String>, Vec<usize>) {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let text = read(path);
     let doc =
         roxmltree::Document::parse(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let texts = doc
@@ -79,28 +57,22 @@ fn a_run_writes_report_md_with_charts_of_its_own_data() {
          no_safe_state_trip = true\n",
     );
     let out = tmp.path().join("run");
-    let d = hil_run(&sc, &out, &[]);
-    assert_eq!(
-        d.code,
-        Some(0),
-        "stdout:\n{}\nstderr:\n{}",
-        d.stdout,
-        d.stderr
-    );
+    let d = hil_run_p(&sc, &out, &[]);
+    d.assert_code(0);
     let r = report(&out);
-    assert_eq!(r["schema_version"], "1.1");
+    assert_eq!(r["schema_version"], "1.2");
 
     // report.json: the new figures.
     let b = &r["cylinders"]["bucket"];
     let steps = b["steps"].as_array().expect("steps[]");
     assert_eq!(steps.len(), 1);
     assert_eq!(steps[0], b["step"]);
-    let rise = f(&steps[0]["rise_time_s"]);
+    let rise = num(&steps[0]["rise_time_s"]);
     assert!(rise > 0.0 && rise < 1.5, "rise {rise}");
-    assert!((f(&steps[0]["size_mm"]) - 100.0).abs() < 1e-9);
-    assert!(f(&b["command_total_variation_v"]) > 0.0);
+    assert!((num(&steps[0]["size_mm"]) - 100.0).abs() < 1e-9);
+    assert!(num(&b["command_total_variation_v"]) > 0.0);
     let can = &r["can"];
-    assert_eq!(f(&can["safe_state_trips"]), 0.0);
+    assert_eq!(num(&can["safe_state_trips"]), 0.0);
     let periods = can["periods"].as_array().expect("can.periods");
     let find = |source: &str, name: &str| {
         periods
@@ -115,22 +87,17 @@ fn a_run_writes_report_md_with_charts_of_its_own_data() {
     ] {
         let p = find(source, name);
         assert_eq!(p["id"], id);
-        assert_eq!(f(&p["frames"]), 1000.0, "{p}");
-        assert!((f(&p["period_mean_us"]) - 2000.0).abs() < 20.0, "{p}");
+        assert_eq!(num(&p["frames"]), 1000.0, "{p}");
+        assert!((num(&p["period_mean_us"]) - 2000.0).abs() < 20.0, "{p}");
         assert!(
-            f(&p["jitter_us"]) >= 0.0 && f(&p["jitter_us"]) < 2000.0,
+            num(&p["jitter_us"]) >= 0.0 && num(&p["jitter_us"]) < 2000.0,
             "{p}"
         );
     }
 
     // Every criterion is a junit test case, and passed.
-    let names: Vec<&str> = r["criteria"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|c| c["name"].as_str().unwrap())
-        .collect();
-    let junit = std::fs::read_to_string(out.join("junit.xml")).unwrap();
+    let names = field_strs(&r["criteria"], "name");
+    let junit = read(&out.join("junit.xml"));
     for name in [
         "bucket.rise_time_s",
         "bucket.overshoot_mm",
@@ -150,7 +117,7 @@ fn a_run_writes_report_md_with_charts_of_its_own_data() {
     assert!(!junit.contains("<failure"), "{junit}");
 
     // report.md: verdict, tables, and one image per chart, each a file of the run.
-    let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+    let md = read(&out.join("report.md"));
     for needle in [
         "# Run report: md_step",
         "**Verdict: PASS**",
@@ -199,7 +166,7 @@ fn a_run_writes_report_md_with_charts_of_its_own_data() {
             "{file}: {lines:?}"
         );
     }
-    let samples = f(&can["latency_us"]["samples"]) as u64;
+    let samples = num(&can["latency_us"]["samples"]) as u64;
     assert_eq!(samples, 1000);
     let (texts, _) = svg(&out.join("plots/latency.svg"));
     assert!(texts.iter().any(|t| t == "1000 samples"), "{texts:?}");
@@ -221,15 +188,9 @@ fn csv_reference_and_random_load_run_reproducibly_and_a_tight_rise_time_fails() 
     let sc = write_scenario(tmp.path(), "md_csv", "duration = 2.0", "", body);
     let runs: Vec<PathBuf> = ["a", "b", "c"].iter().map(|n| tmp.path().join(n)).collect();
     for (out, seed) in runs.iter().zip(["7", "7", "8"]) {
-        let d = hil_run(&sc, out, &["--seed", seed]);
+        let d = hil_run_p(&sc, out, &["--seed", seed]);
         // A csv reference makes no step: a step criterion is not measurable and fails.
-        assert_eq!(
-            d.code,
-            Some(1),
-            "stdout:\n{}\nstderr:\n{}",
-            d.stdout,
-            d.stderr
-        );
+        d.assert_code(1);
     }
     let r = report(&runs[0]);
     let c = r["criteria"]
@@ -243,19 +204,19 @@ fn csv_reference_and_random_load_run_reproducibly_and_a_tight_rise_time_fails() 
         (Some(false), true),
         "{c}"
     );
-    let md = std::fs::read_to_string(runs[0].join("report.md")).unwrap();
+    let md = read(&runs[0].join("report.md"));
     assert!(md.contains("**Verdict: FAIL**"), "{md}");
     assert!(
         md.contains("| `bucket.steady_state_error_mm` | — | 0.001 | **FAIL** |"),
         "{md}"
     );
-    let junit = std::fs::read_to_string(runs[0].join("junit.xml")).unwrap();
+    let junit = read(&runs[0].join("junit.xml"));
     assert_eq!(junit.matches("<failure").count(), 1, "{junit}");
 
     // The reference follows the file (spline through its rows), the load is noise of
     // the seed: identical for seed 7 twice, different for seed 8.
     let column = |dir: &Path, name: &str| -> Vec<f64> {
-        let csv = std::fs::read_to_string(dir.join("signals.csv")).unwrap();
+        let csv = read(&dir.join("signals.csv"));
         let mut lines = csv.lines();
         let header: Vec<&str> = lines.next().unwrap().split(',').collect();
         let i = header.iter().position(|h| *h == name).unwrap();
@@ -293,7 +254,7 @@ fn a_bad_csv_row_is_invalid_input_naming_file_and_line() {
         "",
         "[reference.bucket]\nkind = \"csv\"\nfile = \"traj.csv\"\n",
     );
-    let d = hil_run(&sc, &tmp.path().join("run"), &[]);
+    let d = hil_run_p(&sc, &tmp.path().join("run"), &[]);
     assert_eq!(d.code, Some(2), "{}", d.stderr);
     let want = format!(
         "{}:3: column 2 (position): `oops` is not a number",
@@ -315,10 +276,10 @@ fn a_safe_state_trip_fails_its_criterion_and_shows_in_report_md() {
          [criteria.can]\nno_safe_state_trip = true\n",
     );
     let out = tmp.path().join("run");
-    let d = hil_run_with(&sc, &out, &p_controller_cmd("--hang-after-ticks 100"), &[]);
+    let d = hil_run(&sc, &out, &p_controller_cmd("--hang-after-ticks 100"), &[]);
     assert_eq!(d.code, Some(3), "{}", d.stderr);
     let r = report(&out);
-    assert_eq!(f(&r["can"]["safe_state_trips"]), 1.0);
+    assert_eq!(num(&r["can"]["safe_state_trips"]), 1.0);
     let c = &r["criteria"][0];
     assert_eq!(
         (
@@ -328,18 +289,18 @@ fn a_safe_state_trip_fails_its_criterion_and_shows_in_report_md() {
         ),
         (Some("can.no_safe_state_trip"), Some(1.0), Some(false))
     );
-    let junit = std::fs::read_to_string(out.join("junit.xml")).unwrap();
+    let junit = read(&out.join("junit.xml"));
     assert!(
         junit.contains("name=\"can.no_safe_state_trip\"><failure"),
         "{junit}"
     );
-    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let md = read(&out.join("report.md"));
     assert!(md.contains("**Verdict: CONTROLLER_FAULT**"), "{md}");
     assert!(md.contains("| safe_state | 1 |"), "{md}");
     assert!(md.contains("| deadline_miss | 10 |"), "{md}");
     // Charts up to the trip: the run ended 0.1 s after it.
     let (_, lines) = svg(&out.join("plots/bucket_position.svg"));
-    let ticks = f(&r["cylinders"]["bucket"]["samples"]) as usize;
+    let ticks = num(&r["cylinders"]["bucket"]["samples"]) as usize;
     assert!(
         ticks < 1000 && lines.iter().filter(|&&n| n == ticks).count() == 2,
         "{ticks} {lines:?}"

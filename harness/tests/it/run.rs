@@ -5,10 +5,9 @@ use std::path::Path;
 use std::time::Duration;
 
 use crate::common::{
-    self, Done, Running, p_controller_cmd, report, run_for, workspace, write_scenario,
+    self, BUCKET_STEP, RUN_TIMEOUT, Running, hil_run, num, p_controller_cmd, read, report,
+    run_args, run_for, workspace, write_scenario,
 };
-
-const T: Duration = Duration::from_secs(120);
 
 fn step_scenario(dir: &Path, criteria: &str) -> std::path::PathBuf {
     write_scenario(
@@ -16,27 +15,8 @@ fn step_scenario(dir: &Path, criteria: &str) -> std::path::PathBuf {
         "step",
         "duration = 2.0",
         "",
-        &format!(
-            "[reference.bucket]\nkind = \"step\"\nfrom = 0.05\nto = 0.15\nat = 0.2\n\n{criteria}"
-        ),
+        &format!("{BUCKET_STEP}\n{criteria}"),
     )
-}
-
-fn hil_run(scenario: &Path, out: &Path, controller: &str, extra: &[&str]) -> Done {
-    let mut args = vec![
-        "run",
-        scenario.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--controller",
-        controller,
-    ];
-    args.extend_from_slice(extra);
-    run_for(&args, T)
-}
-
-fn f(v: &serde_json::Value) -> f64 {
-    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
 }
 
 #[test]
@@ -48,13 +28,7 @@ fn bucket_step_passes_with_every_output_file() {
     );
     let out = tmp.path().join("run");
     let d = hil_run(&sc, &out, &p_controller_cmd(""), &[]);
-    assert_eq!(
-        d.code,
-        Some(0),
-        "stdout:\n{}\nstderr:\n{}",
-        d.stdout,
-        d.stderr
-    );
+    d.assert_code(0);
     for file in [
         "report.json",
         "junit.xml",
@@ -67,37 +41,34 @@ fn bucket_step_passes_with_every_output_file() {
     }
     let r = report(&out);
     assert_eq!(r["verdict"], "pass");
-    assert_eq!(r["schema_version"], "1.1");
+    assert_eq!(r["schema_version"], "1.2");
     assert_eq!(r["mode"], "lockstep");
-    assert_eq!(f(&r["sim_time_s"]), 2.0);
+    assert_eq!(num(&r["sim_time_s"]), 2.0);
     let b = &r["cylinders"]["bucket"];
-    let (max, mean) = (f(&b["max_abs_error_mm"]), f(&b["mean_abs_error_mm"]));
+    let (max, mean) = (num(&b["max_abs_error_mm"]), num(&b["mean_abs_error_mm"]));
     // The 100 mm step itself is the largest error; the P controller settles to it.
     assert!((99.0..=100.5).contains(&max), "max |e| {max}");
     assert!(mean > 1.0 && mean < 30.0, "mean |e| {mean}");
-    assert!(f(&b["step"]["steady_state_error_mm"]) < 1.0, "{b}");
-    assert_eq!(f(&r["can"]["deadline_misses"]), 0.0);
-    assert!(f(&r["can"]["bus_load_percent"]) > 30.0, "{}", r["can"]);
-    assert!(f(&r["can"]["latency_us"]["p99"]) > 0.0);
-    assert!(f(&r["realtime_factor"]) > 1.0);
+    assert!(num(&b["step"]["steady_state_error_mm"]) < 1.0, "{b}");
+    assert_eq!(num(&r["can"]["deadline_misses"]), 0.0);
+    assert!(num(&r["can"]["bus_load_percent"]) > 30.0, "{}", r["can"]);
+    assert!(num(&r["can"]["latency_us"]["p99"]) > 0.0);
+    assert!(num(&r["realtime_factor"]) > 1.0);
     assert_eq!(r["criteria"].as_array().unwrap().len(), 4);
     // 1000 ticks: one CSV row each, Sync..RefDyn (6 frames) + Valve_Cmd per tick, plus
     // heartbeats, the start-up heartbeat and the final Plant_Status.
-    let rows = std::fs::read_to_string(out.join("signals.csv"))
-        .unwrap()
-        .lines()
-        .count();
+    let rows = read(&out.join("signals.csv")).lines().count();
     assert_eq!(rows, 1001);
-    let log = std::fs::read_to_string(out.join("bus.log")).unwrap();
-    assert_eq!(log.lines().count() as f64, f(&r["can"]["frames_total"]));
+    let log = read(&out.join("bus.log"));
+    assert_eq!(log.lines().count() as f64, num(&r["can"]["frames_total"]));
     assert!(log.lines().filter(|l| l.contains(" 020#")).count() == 1000);
-    let junit = std::fs::read_to_string(out.join("junit.xml")).unwrap();
+    let junit = read(&out.join("junit.xml"));
     assert_eq!(junit.matches("<testcase").count(), 5);
     assert!(!junit.contains("<failure"));
     assert!(d.stdout.contains("verdict PASS"), "{}", d.stdout);
     eprintln!(
         "step: max {max:.2} mm, mean {mean:.2} mm, rtf {:.1}",
-        f(&r["realtime_factor"])
+        num(&r["realtime_factor"])
     );
 }
 
@@ -119,12 +90,12 @@ fn a_tight_criterion_fails_with_exit_1() {
         .find(|c| c["name"] == "bucket.mean_abs_error_mm")
         .unwrap();
     assert_eq!(mean["passed"], false);
-    assert_eq!(f(&mean["limit"]), 0.5);
+    assert_eq!(num(&mean["limit"]), 0.5);
     assert!(
         crit.iter()
             .any(|c| c["name"] == "bucket.max_abs_error_mm" && c["passed"] == true)
     );
-    let junit = std::fs::read_to_string(out.join("junit.xml")).unwrap();
+    let junit = read(&out.join("junit.xml"));
     assert_eq!(junit.matches("<failure").count(), 1, "{junit}");
     assert!(d.stdout.contains("FAIL"), "{}", d.stdout);
 }
@@ -143,10 +114,7 @@ fn a_controller_that_does_not_exist_is_invalid_input() {
     );
     // From the file: the field and its line.
     let bad = workspace().join("fixtures/bad/scenarios/controller_not_found.toml");
-    let d = run_for(
-        &["run", bad.to_str().unwrap(), "--out", out.to_str().unwrap()],
-        T,
-    );
+    let d = run_for(&run_args(&bad, &out, None, &[]), RUN_TIMEOUT);
     assert_eq!(d.code, Some(2), "{}", d.stderr);
     assert!(
         d.stderr
@@ -204,18 +172,14 @@ fn a_controller_that_dies_mid_run_is_a_controller_fault_with_complete_logs() {
     );
     // It answered 300 ticks; the run stops within a tick or two of its death (the exit
     // is seen by try_wait at the next tick, or after one response timeout).
-    let sim = f(&r["sim_time_s"]);
+    let sim = num(&r["sim_time_s"]);
     assert!((0.598..0.62).contains(&sim), "sim {sim}");
-    let rows = std::fs::read_to_string(out.join("signals.csv"))
-        .unwrap()
-        .lines()
-        .count()
-        - 1;
+    let rows = read(&out.join("signals.csv")).lines().count() - 1;
     assert_eq!(rows as f64, (sim / 0.002).round());
-    let log = std::fs::read_to_string(out.join("bus.log")).unwrap();
+    let log = read(&out.join("bus.log"));
     assert_eq!(log.lines().filter(|l| l.contains(" 020#")).count(), 300);
     assert!(log.ends_with('\n'));
-    let stderr = std::fs::read_to_string(out.join("controller.stderr")).unwrap();
+    let stderr = read(&out.join("controller.stderr"));
     assert!(stderr.contains("dying after 300 ticks"), "{stderr}");
 }
 
@@ -241,8 +205,8 @@ fn a_silent_controller_trips_the_safe_state() {
         .find(|e| e["kind"] == "safe_state")
         .expect("safe_state event");
     // Misses start at tick 100; the 10th (tick 109) trips it.
-    assert!((f(&safe["t_s"]) - 0.218).abs() < 1e-9, "{safe}");
-    assert_eq!(f(&r["can"]["deadline_misses"]), 10.0);
+    assert!((num(&safe["t_s"]) - 0.218).abs() < 1e-9, "{safe}");
+    assert_eq!(num(&r["can"]["deadline_misses"]), 10.0);
     // The safe state is on the bus: Plant_Status in mode SafeState with the flag set.
     let decoded = common::run(&["bus", "decode", out.join("bus.log").to_str().unwrap()]);
     assert!(
@@ -251,7 +215,7 @@ fn a_silent_controller_trips_the_safe_state() {
         &decoded.stdout[decoded.stdout.len().saturating_sub(2000)..]
     );
     // ... and in signals.csv, with the valve centred.
-    let csv = std::fs::read_to_string(out.join("signals.csv")).unwrap();
+    let csv = read(&out.join("signals.csv"));
     let last = csv.lines().last().unwrap();
     assert!(last.split(',').nth(1) == Some("1"), "{last}");
 }
@@ -302,14 +266,7 @@ fn sigint_mid_run_aborts_flushes_and_leaves_no_orphan() {
     );
     let out = tmp.path().join("run");
     let ctrl = p_controller_cmd("");
-    let mut p = Running::spawn(&[
-        "run",
-        sc.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--controller",
-        &ctrl,
-    ]);
+    let mut p = Running::spawn(&run_args(&sc, &out, Some(&ctrl), &[]));
     p.wait_stderr("running long", Duration::from_secs(60));
     std::thread::sleep(Duration::from_millis(500));
     p.signal(libc::SIGINT);
@@ -317,16 +274,12 @@ fn sigint_mid_run_aborts_flushes_and_leaves_no_orphan() {
     assert_eq!(d.code, Some(130), "{}", d.stderr);
     let r = report(&out);
     assert_eq!(r["verdict"], "aborted");
-    let sim = f(&r["sim_time_s"]);
+    let sim = num(&r["sim_time_s"]);
     assert!(sim > 0.0 && sim < 600.0, "sim {sim}");
-    let rows = std::fs::read_to_string(out.join("signals.csv"))
-        .unwrap()
-        .lines()
-        .count()
-        - 1;
+    let rows = read(&out.join("signals.csv")).lines().count() - 1;
     assert_eq!(rows as f64, (sim / 0.002).round());
-    let log = std::fs::read_to_string(out.join("bus.log")).unwrap();
-    assert_eq!(log.lines().count() as f64, f(&r["can"]["frames_total"]));
+    let log = read(&out.join("bus.log"));
+    assert_eq!(log.lines().count() as f64, num(&r["can"]["frames_total"]));
     let pid = r["controller_pid"].as_i64().unwrap() as libc::pid_t;
     // SAFETY: kill with signal 0 only checks for existence.
     let alive = unsafe { libc::kill(pid, 0) } == 0;
@@ -347,27 +300,21 @@ fn the_shipped_bucket_step_passes_with_the_reference_controller() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
     let sc = workspace().join("fixtures/scenarios/bucket_step.toml");
-    let d = run_for(
-        &["run", sc.to_str().unwrap(), "--out", out.to_str().unwrap()],
-        T,
-    );
-    assert_eq!(
-        d.code,
-        Some(0),
-        "stdout:\n{}\nstderr:\n{}",
-        d.stdout,
-        d.stderr
-    );
+    let d = run_for(&run_args(&sc, &out, None, &[]), RUN_TIMEOUT);
+    d.assert_code(0);
     let r = report(&out);
     assert_eq!(r["verdict"], "pass");
-    assert_eq!(f(&r["can"]["deadline_misses"]), 0.0);
+    assert_eq!(num(&r["can"]["deadline_misses"]), 0.0);
     assert!(d.stdout.contains("verdict PASS"), "{}", d.stdout);
 }
 
 #[test]
 fn an_unknown_mode_is_invalid_input() {
     let sc = workspace().join("fixtures/scenarios/bucket_step.toml");
-    let d = run_for(&["run", sc.to_str().unwrap(), "--mode", "fast"], T);
+    let d = run_for(
+        &["run", sc.to_str().unwrap(), "--mode", "fast"],
+        RUN_TIMEOUT,
+    );
     assert_eq!(d.code, Some(2), "{}", d.stderr);
     assert!(
         d.stderr
@@ -382,15 +329,8 @@ fn shipped_run(tmp: &std::path::Path, scenario: &str, duration: &str) -> serde_j
     let out = tmp.join(scenario);
     let sc = workspace().join(format!("fixtures/scenarios/{scenario}.toml"));
     let d = run_for(
-        &[
-            "run",
-            sc.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--duration",
-            duration,
-        ],
-        T,
+        &run_args(&sc, &out, None, &["--duration", duration]),
+        RUN_TIMEOUT,
     );
     assert_eq!(d.code, Some(0), "{scenario}: {}\n{}", d.stdout, d.stderr);
     report(&out)
@@ -404,7 +344,7 @@ fn soil_digging_through_the_plant_loads_the_excavators_arm() {
     let tmp = tempfile::tempdir().unwrap();
     let air = shipped_run(tmp.path(), "excavator_dig", "2.5");
     let soil = shipped_run(tmp.path(), "excavator_soil", "2.5");
-    let arm = |r: &serde_json::Value| f(&r["cylinders"]["arm"]["max_abs_error_mm"]);
+    let arm = |r: &serde_json::Value| num(&r["cylinders"]["arm"]["max_abs_error_mm"]);
     assert!(
         arm(&soil) > 1.2 * arm(&air),
         "arm max |e|: {} mm with soil, {} mm without",

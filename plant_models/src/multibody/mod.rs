@@ -8,7 +8,10 @@
 //! fixed links must be merged into their movable parent so that the multibody has exactly
 //! one degree of freedom per movable joint. [`model`] turns urdf-rs 0.9's `Robot` (the same
 //! type rapier3d-urdf and rerun's importer use) into a validated [`MultibodyModel`];
-//! [`world`] builds and steps the rapier world.
+//! [`world`] builds the rapier world that holds the body states; [`dynamics`] gives the
+//! joint-space equations of motion `M(q) q'' + b(q, q') = tau` that the plants integrate
+//! together with their hydraulics (rapier's own step is first order and keeps `M` and `b`
+//! private; see the module).
 //!
 //! # Conventions
 //!
@@ -25,8 +28,10 @@
 //!   collision *events* (no contact forces), and its soil force is applied like the
 //!   cylinders' forces.
 
+pub mod dynamics;
 pub mod model;
 pub mod world;
 
+pub use dynamics::{TreeDynamics, TreeState};
 pub use model::{BodySpec, CollisionShape, Frame, JointSpec, MultibodyModel, UrdfSource};
 pub use world::{MultibodyWorld, WorldOptions};

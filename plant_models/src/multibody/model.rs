@@ -444,7 +444,7 @@ impl MultibodyModel {
                     }
                     urdf_rs::Geometry::Cylinder { radius, length } => {
                         // URDF cylinders lie along z, parry's along y
-                        pose = pose * Pose::from_rotation(Rotation::from_rotation_x(FRAC_PI_2));
+                        pose *= Pose::from_rotation(Rotation::from_rotation_x(FRAC_PI_2));
                         SharedShape::cylinder(
                             positive("cylinder length", *length)? / 2.0,
                             positive("cylinder radius", *radius)?,

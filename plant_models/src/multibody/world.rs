@@ -1,10 +1,16 @@
 //! The rapier world of a [`MultibodyModel`]: reduced coordinates (`MultibodyJointSet`),
-//! a fixed root, no colliders (collision and soil queries will use parry on the URDF's
+//! a fixed root, no colliders (collision and soil queries use parry on the URDF's
 //! collision geometry, outside the dynamics).
+//!
+//! The plants integrate the joint state themselves ([`super::dynamics`]) and put it here
+//! with [`MultibodyWorld::set_state`]: rapier's forward kinematics then gives the body
+//! poses, velocities, world mass properties and energies. [`MultibodyWorld::step`] (rapier's
+//! own symplectic-Euler step) remains as the reference the dynamics are tested against.
 
 use rapier3d_f64::math::{Pose, Vector};
 use rapier3d_f64::prelude::*;
 
+use super::dynamics::TreeState;
 use super::model::{Frame, MultibodyModel};
 
 /// How the world treats its joints.
@@ -36,10 +42,7 @@ pub struct MultibodyWorld {
     joint_handles: Vec<MultibodyJointHandle>,
     /// Generalized-coordinate index of each joint's DOF.
     dof: Vec<usize>,
-    joint_damping: f64,
     last_h: f64,
-    /// Whether rapier has stepped (and so factorised the mass matrix) since construction.
-    stepped: bool,
 }
 
 impl std::fmt::Debug for MultibodyWorld {
@@ -115,9 +118,7 @@ impl MultibodyWorld {
             handles,
             joint_handles,
             dof: Vec::new(),
-            joint_damping: opts.joint_damping,
-            last_h: 1e-3,
-            stepped: false,
+            last_h: 0.0,
         };
         if let Some(&h) = w.joint_handles.first() {
             // The first forward kinematics settles the root type (fixed root: its six free
@@ -154,11 +155,12 @@ impl MultibodyWorld {
         w
     }
 
-    /// Advances by `h` seconds with the forces applied since the last [`Self::clear_forces`].
+    /// Advances by `h` seconds with rapier's own multibody step (symplectic Euler) and the
+    /// forces applied since the last [`Self::clear_forces`]: the reference for
+    /// [`super::TreeDynamics`] in the tests; the plants use [`Self::set_state`].
     pub fn step(&mut self, h: f64) {
         self.params.dt = h;
         self.last_h = h;
-        self.stepped = true;
         self.pipeline.step(
             self.gravity,
             &self.params,
@@ -226,49 +228,36 @@ impl MultibodyWorld {
         mb.generalized_velocity()[self.dof[j]]
     }
 
-    /// Sets, for the next steps, an implicit spring `-k (q - rest)` (N*m/rad) and an extra
-    /// implicit damping `c` (N*m*s/rad, on top of the joint damping) on joint `j`.
-    pub fn set_joint_spring_damper(&mut self, j: usize, k: f64, rest: f64, c: f64) {
-        let d = self.dof[j];
-        let base = self.joint_damping;
-        let (mb, link) = self
-            .multibody_joints
-            .get_mut(self.joint_handles[j])
-            .expect("inserted");
-        mb.damping_mut()[d] = base + c;
-        mb.link_mut(link)
-            .expect("link")
-            .joint
-            .set_spring(ANG_X, k, rest);
-    }
-
-    /// `dir . (J_p M^-1 J_p^T) dir`, 1/kg: how much the velocity of the world point `point`
-    /// of the body moved by joint `j` changes along the unit `dir` per unit impulse along
-    /// `dir` (the inverse of the point's effective mass), from the (augmented) mass matrix
-    /// rapier factorised in its last step: it includes the implicit joint springs and
-    /// dampers of that step. `None` before the first step.
-    pub fn point_inverse_mass(&self, j: usize, point: Vector, dir: Vector) -> Option<f64> {
-        if !self.stepped {
-            return None;
+    /// Puts the joint state `(q, q')` into rapier: joint coordinates and generalized
+    /// velocities of the multibody, then rapier's forward kinematics for the body poses and
+    /// world mass properties, and the body velocities from `st` (the same state's
+    /// [`TreeDynamics::kinematics`](super::TreeDynamics::kinematics)). The potential
+    /// energy is then that of the poses (no leap-frog shift).
+    pub fn set_state(&mut self, q: &[f64], st: &TreeState) {
+        let Some(&h) = self.joint_handles.first() else {
+            return;
+        };
+        let mut disp = vec![0.0; self.dof.len()];
+        for (k, &lh) in self.joint_handles.iter().enumerate() {
+            disp[self.dof[k]] = q[k] - self.joint_position(k);
+            debug_assert!(self.multibody_joints.get(lh).is_some());
         }
-        let (mb, link) = self.multibody_joints.get(self.joint_handles[j])?;
-        let jac = mb.body_jacobian(link);
-        let r = point - self.bodies[mb.link(link)?.rigid_body_handle()].center_of_mass();
-        let rxd = r.cross(dir);
-        // column k of the point's Jacobian is J_v,k + J_w,k x r
-        let w = rapier3d_f64::na::DVector::from_iterator(
-            jac.ncols(),
-            jac.column_iter().map(|c| {
-                dir.x * c[0]
-                    + dir.y * c[1]
-                    + dir.z * c[2]
-                    + rxd.x * c[3]
-                    + rxd.y * c[4]
-                    + rxd.z * c[5]
-            }),
-        );
-        let x = mb.inv_augmented_mass().solve(&w)?;
-        Some(w.dot(&x))
+        let (mb, _) = self.multibody_joints.get_mut(h).expect("inserted");
+        mb.apply_displacements(&disp);
+        {
+            let mut v = mb.generalized_velocity_mut();
+            for (k, &d) in self.dof.iter().enumerate() {
+                v[d] = st.qd[k];
+            }
+        }
+        mb.forward_kinematics(&self.bodies, false);
+        mb.update_rigid_bodies(&mut self.bodies, true);
+        for (b, &hb) in self.handles.iter().enumerate().skip(1) {
+            let rb = &mut self.bodies[hb];
+            rb.set_linvel(st.linvel[b], false);
+            rb.set_angvel(st.angvel[b], false);
+        }
+        self.last_h = 0.0;
     }
 
     /// Kinetic energy of every body, J (rapier's `RigidBody::kinetic_energy`).
@@ -280,8 +269,8 @@ impl MultibodyWorld {
     }
 
     /// Gravitational potential energy of every moving body, J, referred to the world
-    /// origin (rapier's, with the half-step shift that syncs it with the kinetic energy of
-    /// the symplectic integrator).
+    /// origin (rapier's; after [`Self::step`] with the half-step shift that syncs it with the
+    /// kinetic energy of rapier's symplectic integrator, after [`Self::set_state`] without).
     pub fn potential_energy(&self) -> f64 {
         self.handles[1..]
             .iter()

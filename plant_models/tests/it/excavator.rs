@@ -57,7 +57,7 @@ fn free_motion_energy(substep: &str) -> (f64, f64, f64) {
 
 #[test]
 fn hydraulics_off_energy_is_conserved() {
-    // rapier's symplectic Euler: the energy error is bounded and first order in the step
+    // the coupled ROS2 step: the energy error is second order in the step
     let mut rel = Vec::new();
     for sub in ["1e-3", "5e-4"] {
         let (e0, worst, ke_max) = free_motion_energy(sub);
@@ -397,40 +397,126 @@ fn random_valve_inputs_stay_physical_and_runs_are_bit_identical() {
 }
 
 #[test]
-fn halving_the_substep_converges() {
-    // 3 s of sines on all three valves
-    let inputs: Vec<Vec<f64>> = (0..1500)
+fn halving_the_step_changes_a_5s_trajectory_by_less_than_10_um() {
+    // 5 s of sines on all three valves, a steady external force on the bucket
+    let inputs: Vec<Vec<f64>> = (0..2500)
         .map(|k| {
             let t = k as f64 * DT;
             let s = |f: f64, a: f64| a * (std::f64::consts::TAU * f * t).sin();
             vec![s(0.5, 4.0), 0.0, s(0.7, -3.0), 0.0, s(1.1, 5.0), 1000.0]
         })
         .collect();
-    let traj = |sub: &str| {
+    let default = ExcavatorParams::default().solver.max_substep;
+    let traj = |sub: f64| {
         run(
-            &mut excavator(&[&format!("solver.max_substep = {sub}")]),
+            &mut excavator(&[&format!("solver.max_substep = {sub:e}")]),
             &inputs,
         )
     };
-    let (a, b, c) = (traj("1e-3"), traj("5e-4"), traj("2.5e-4"));
-    let diff = |x: &Vec<Vec<f64>>, y: &Vec<Vec<f64>>| {
+    let (a, b, c) = (traj(default), traj(default / 2.0), traj(default / 4.0));
+    let diff = |x: &Vec<Vec<f64>>, y: &Vec<Vec<f64>>, k: usize| {
         x.iter()
             .zip(y)
-            .flat_map(|(u, v)| (0..3).map(move |i| (u[6 * i] - v[6 * i]).abs()))
+            .flat_map(|(u, v)| (0..3).map(move |i| (u[6 * i + k] - v[6 * i + k]).abs()))
             .fold(0.0, f64::max)
     };
-    let (d1, d2) = (diff(&a, &b), diff(&b, &c));
+    let (d1, d2) = (diff(&a, &b, 0), diff(&b, &c, 0));
+    let dp = diff(&a, &b, 2).max(diff(&a, &b, 3));
+    let range: Vec<[f64; 2]> = (0..3)
+        .map(|i| {
+            a.iter().fold([f64::MAX, f64::MIN], |[lo, hi], o| {
+                [lo.min(o[6 * i]), hi.max(o[6 * i])]
+            })
+        })
+        .collect();
     println!(
-        "3 s open loop: max rod difference 1 ms vs 0.5 ms sub-steps {:.4} mm, 0.5 vs 0.25 ms {:.4} mm \
-         (observed order {:.2})",
+        "5 s open loop, rods in {:.1?} mm: max rod difference {default:e} s vs {:e} s sub-steps \
+         {:.3e} mm, halved again {:.3e} mm (observed order {:.2}); max pressure difference {:.3} kPa",
+        range
+            .iter()
+            .map(|r| [r[0] * 1e3, r[1] * 1e3])
+            .collect::<Vec<_>>(),
+        default / 2.0,
         d1 * 1e3,
         d2 * 1e3,
-        (d1 / d2).log2()
+        (d1 / d2).log2(),
+        dp / 1e3
     );
-    // the staggered coupling is first order in the sub-step (the valve-flow share of the
-    // force is extrapolated to mid-step, the oil spring and damping are implicit)
-    assert!(d1 < 2e-3);
-    assert!(d2 < 0.6 * d1);
+    // the rods really travel (not a trajectory that converges trivially)
+    assert!(range.iter().all(|r| r[1] - r[0] > 0.05), "{range:?}");
+    assert!(d1 < 1e-5, "max rod difference {d1} m");
+}
+
+#[test]
+fn joint_space_dynamics_agree_with_rapier() {
+    // the plant's M(q) and bias b(q, q') against rapier's own multibody step: one tiny
+    // rapier step from the same state gives q'' = M^-1 (-b) (no forces, no damping)
+    use plant_models::multibody::{
+        MultibodyModel, MultibodyWorld, TreeDynamics, TreeState, WorldOptions,
+    };
+    use rapier3d_f64::math::Vector;
+    let text = std::fs::read_to_string(urdf_file()).unwrap();
+    let model =
+        MultibodyModel::from_urdf_text("excavator.urdf", &text, &["swing_joint".to_owned()])
+            .unwrap();
+    let g = Vector::new(0.0, 0.0, -9.81);
+    let dy = TreeDynamics::new(&model, g);
+    let opts = WorldOptions {
+        joint_limits: false,
+        limit_margin: 0.0,
+        joint_damping: 0.0,
+    };
+    let n = model.joints.len();
+    let mut worst = [0.0_f64; 3];
+    for (q, qd) in [
+        ([0.3, -1.2, 0.4], [0.0, 0.0, 0.0]),
+        ([-0.5, -2.0, 1.0], [0.8, -1.5, 2.5]),
+        ([0.9, -0.7, -0.9], [-2.0, 3.0, -4.0]),
+    ] {
+        let mut st = TreeState::default();
+        dy.kinematics(&q, &qd, &mut st);
+        let mut world = MultibodyWorld::new(&model, g, opts, &q);
+        world.set_state(&q, &st);
+        for b in 1..model.bodies.len() {
+            let (mine, rapier) = (st.pose[b], world.pose(b));
+            for p in [Vector::ZERO, Vector::X, Vector::Y, Vector::Z] {
+                let d = mine.transform_point(p) - rapier.transform_point(p);
+                worst[0] = worst[0].max(d.length());
+            }
+        }
+        let mut m = vec![0.0; n * n];
+        dy.mass_matrix(&st, &mut m);
+        let ke = 0.5
+            * (0..n)
+                .map(|i| (0..n).map(|j| qd[i] * m[i * n + j] * qd[j]).sum::<f64>())
+                .sum::<f64>();
+        worst[1] = worst[1].max((ke - world.kinetic_energy()).abs() / ke.max(1.0));
+        // q'' by hand: M q'' = -b
+        let mut b = vec![0.0; n];
+        dy.bias(&st, &mut b);
+        let mut perm = vec![0; n];
+        plant_models::solver::lu_factor(&mut m, n, &mut perm).unwrap();
+        let mut qdd: Vec<f64> = b.iter().map(|x| -x).collect();
+        plant_models::solver::lu_solve(&m, n, &perm, &mut qdd);
+        let h = 1e-7;
+        world.step(h);
+        for k in 0..n {
+            let rapier = (world.joint_velocity(k) - qd[k]) / h;
+            worst[2] = worst[2].max((rapier - qdd[k]).abs() / (1.0 + qdd[k].abs()));
+        }
+        println!(
+            "q {q:?}, q' {q_dot:?}: q'' {qdd:.4?} (rapier's step agrees)",
+            q_dot = qd
+        );
+    }
+    println!(
+        "vs rapier: poses within {:.1e} m/rad, kinetic energy {:.1e} relative, q'' {:.1e} relative",
+        worst[0], worst[1], worst[2]
+    );
+    assert!(
+        worst[0] < 1e-9 && worst[1] < 1e-9 && worst[2] < 1e-3,
+        "{worst:?}"
+    );
 }
 
 #[test]
