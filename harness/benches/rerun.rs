@@ -21,9 +21,8 @@ use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use harness::record::signal_columns;
 use harness::report::Verdict;
-use harness::runner::{self, RunOptions, recorded_outputs};
+use harness::runner::{self, RunOptions};
 use harness::view::{self, RunRecording};
 use hil_rerun::SinkSpec;
 
@@ -54,13 +53,7 @@ fn once(case: &Case, controller: &Path, out: &Path, record: bool) -> Result<(f64
     let prepared = common::prepare(scenario, out)?;
     let started = Instant::now();
     let report = if record {
-        let names: Vec<String> = prepared.cylinders.iter().map(|c| c.name.clone()).collect();
-        let outputs: Vec<String> = recorded_outputs(&prepared)
-            .into_iter()
-            .map(|(_, n)| n)
-            .collect();
-        let layout = view::layout(&prepared.scenario, signal_columns(&names, &outputs))
-            .map_err(|e| e.to_string())?;
+        let layout = view::layout_of(&prepared).map_err(|e| e.to_string())?;
         let rec = RunRecording::start(&[SinkSpec::Save(None)], out, &layout, true)
             .map_err(|e| e.to_string())?;
         let cell = RefCell::new(rec);

@@ -46,12 +46,12 @@ pub enum ViewError {
     Scene(String),
 }
 
-/// Whether `frame` is a `Sync` (the first frame of every tick), by its id word.
-fn is_sync(frame: &CanAnyFrame) -> bool {
-    let sync = Protocol::bench()
+/// The id word of `Sync` (the first frame of every tick).
+fn sync_word() -> Option<u32> {
+    Protocol::bench()
         .message(MessageKind::Sync)
-        .map(|m| m.id_word());
-    sync.is_ok_and(|w| id_word(frame) == w)
+        .map(|m| m.id_word())
+        .ok()
 }
 
 /// A recording being made, from either end.
@@ -60,6 +60,8 @@ pub struct RunRecording {
     /// Bus time of tick 0's `Sync`, µs.
     origin_us: Option<u64>,
     syncs: u64,
+    /// [`sync_word`], looked up once.
+    sync: Option<u32>,
 }
 
 impl std::fmt::Debug for RunRecording {
@@ -99,13 +101,14 @@ impl RunRecording {
             rec,
             origin_us: None,
             syncs: 0,
+            sync: sync_word(),
         })
     }
 
     /// One frame at bus time `t_ns`.
     pub fn frame(&mut self, t_ns: u64, frame: &CanAnyFrame) {
         let us = t_ns / 1000;
-        if is_sync(frame) {
+        if self.sync.is_some_and(|w| id_word(frame) == w) {
             self.origin_us.get_or_insert(us);
             if self.syncs > 0 && self.syncs.is_multiple_of(hil_rerun::BATCH_TICKS as u64) {
                 self.rec.cut();
@@ -250,6 +253,19 @@ pub fn layout(scenario: &Scenario, columns: Vec<String>) -> Result<Layout, ViewE
         scene: scene_of(scenario)?,
         bitrate_bps: bitrate as f64,
     })
+}
+
+/// The layout of a run of `prepared`: its `signals.csv` columns as the runner records them.
+pub fn layout_of(prepared: &crate::scenario::Prepared) -> Result<Layout, ViewError> {
+    let names: Vec<String> = prepared.cylinders.iter().map(|c| c.name.clone()).collect();
+    let outputs: Vec<String> = crate::runner::recorded_outputs(prepared)
+        .into_iter()
+        .map(|(_, n)| n)
+        .collect();
+    layout(
+        &prepared.scenario,
+        crate::record::signal_columns(&names, &outputs),
+    )
 }
 
 /// Whether files should wait for room rather than drop (lockstep: nothing is real time).
@@ -460,12 +476,13 @@ pub fn rebuild(run_dir: &Path, sinks: &[SinkSpec]) -> Result<Vec<RerunSinkReport
         }
     };
     let mut syncs = 0usize;
+    let sync = sync_word();
     loop {
         let record = log
             .next_record()
             .map_err(|e| run_file_error(&log_path, Some(log.line()), e.to_string()))?;
         let Some(record) = record else { break };
-        if is_sync(&record.frame) {
+        if sync.is_some_and(|w| id_word(&record.frame) == w) {
             // Tick `syncs` starts: the rows before it were recorded before this frame.
             until_tick(&mut rec, syncs);
             syncs += 1;

@@ -68,13 +68,7 @@ mod on {
             if sinks.is_empty() {
                 return Ok(None);
             }
-            let names: Vec<String> = prepared.cylinders.iter().map(|c| c.name.clone()).collect();
-            let outputs: Vec<String> = harness::runner::recorded_outputs(prepared)
-                .into_iter()
-                .map(|(_, n)| n)
-                .collect();
-            let columns = harness::record::signal_columns(&names, &outputs);
-            let layout = view::layout(&prepared.scenario, columns).map_err(Failure::input)?;
+            let layout = view::layout_of(prepared).map_err(Failure::input)?;
             let rec =
                 RunRecording::start(&sinks, out, &layout, view::files_wait(&prepared.scenario))
                     .map_err(Failure::input)?;
