@@ -21,6 +21,9 @@
 //! ki = 0.0                   # 1/s^2, integral action (crate::smbc); absent = 0, the paper's law
 //! boundary_layer = 0.5       # m/s^2; absent = the paper's sgn(s)
 //! observer_channel = "acceleration"   # nndo-smbc only: or "velocity" (crate::nndo)
+//! start = "zero"             # or "bumpless" (crate::smbc, "Bumpless start")
+//! pressure_filter_hz = 20.0  # Hz, low-pass on the pressures; absent = unfiltered (crate::smbc)
+//! velocity_filter_hz = 20.0  # Hz, low-pass on the velocity; absent = unfiltered
 //! g3_floor_fraction = 0.05
 //! output_limit = 10.0
 //!
@@ -52,7 +55,7 @@ use crate::Controller;
 use crate::model::PlantModel;
 use crate::nndo::{NndoSmbc, NndoSmbcParams, ObserverParams};
 use crate::pid::{AntiWindup, DerivativeOn, Pid, PidParams};
-use crate::smbc::{EstimateChannel, Smbc, SmbcParams};
+use crate::smbc::{EstimateChannel, Smbc, SmbcParams, Start};
 
 /// A bad gains file or parameter value.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -511,7 +514,17 @@ impl Gains {
             k2: r.gain("k2")?,
             ki: r.number("ki")?.unwrap_or(d.ki),
             estimate_channel: d.estimate_channel,
+            start: match r.string("start")? {
+                None => d.start,
+                Some(name) => Start::from_name(name).ok_or_else(|| GainsError::Field {
+                    source_name: String::new(),
+                    field: "start".into(),
+                    reason: format!("unknown start `{name}` (valid: zero, bumpless)"),
+                })?,
+            },
             boundary_layer: r.number("boundary_layer")?,
+            pressure_filter_hz: r.number("pressure_filter_hz")?,
+            velocity_filter_hz: r.number("velocity_filter_hz")?,
             g3_floor_fraction: r
                 .number("g3_floor_fraction")?
                 .unwrap_or(d.g3_floor_fraction),
@@ -626,6 +639,15 @@ impl Gains {
             if let Some(phi) = p.boundary_layer {
                 t.insert("boundary_layer".into(), phi.into());
             }
+            t.insert("start".into(), p.start.name().into());
+            for (k, fc) in [
+                ("pressure_filter_hz", p.pressure_filter_hz),
+                ("velocity_filter_hz", p.velocity_filter_hz),
+            ] {
+                if let Some(fc) = fc {
+                    t.insert(k.into(), fc.into());
+                }
+            }
             t.insert(
                 "model".into(),
                 Value::try_from(p.model).expect("model serialises"),
@@ -722,5 +744,31 @@ mod tests {
         assert!(g.set("ki", f64::NAN).is_err());
         g.set("ki", 5.0).unwrap();
         assert_eq!(g.get("ki").unwrap(), 5.0);
+    }
+
+    #[test]
+    fn start_and_pressure_filter_are_read_checked_and_written_back() {
+        let text = format!(
+            "algorithm = \"smbc\"\n{SMBC}start = \"bumpless\"\npressure_filter_hz = 5.0\nvelocity_filter_hz = 15.0\n"
+        );
+        let g = Gains::from_toml_str(&text, "g.toml").unwrap();
+        let Gains::Smbc(p) = &g else { panic!("{g:?}") };
+        assert_eq!(p.start, Start::Bumpless);
+        assert_eq!(p.pressure_filter_hz, Some(5.0));
+        assert_eq!(p.velocity_filter_hz, Some(15.0));
+        assert_eq!(Gains::from_toml_str(&g.to_toml_string(), "b").unwrap(), g);
+        let paper = Gains::from_toml_str(&format!("algorithm = \"smbc\"\n{SMBC}"), "p").unwrap();
+        let Gains::Smbc(p) = &paper else { panic!() };
+        assert_eq!((p.start, p.pressure_filter_hz), (Start::Zero, None));
+        for (bad, field) in [
+            ("start = \"warm\"\n", "start"),
+            ("pressure_filter_hz = -1.0\n", "pressure_filter_hz"),
+            ("pressure_filter_hz = nan\n", "pressure_filter_hz"),
+            ("velocity_filter_hz = 0.0\n", "velocity_filter_hz"),
+        ] {
+            let text = format!("algorithm = \"nndo-smbc\"\n{SMBC}{bad}");
+            let e = Gains::from_toml_str(&text, "g.toml").unwrap_err();
+            assert_eq!(e.field(), Some(field), "{e}");
+        }
     }
 }

@@ -29,6 +29,7 @@
 
 #![warn(missing_docs)]
 
+pub mod filter;
 pub mod gains;
 pub mod identify;
 pub mod model;
@@ -44,7 +45,7 @@ pub use nndo::{NndoSmbc, Observer, ObserverParams};
 pub use pid::{Pid, PidParams};
 pub use pso::{Pso, PsoConfig, PsoError, PsoResult, itae, itae_uniform};
 pub use rbf::RbfNetwork;
-pub use smbc::{EstimateChannel, Smbc, SmbcParams};
+pub use smbc::{EstimateChannel, Smbc, SmbcParams, Start};
 
 /// Full-scale amplifier input, V. Every controller saturates its command at `+-VOLTS_MAX`.
 pub const VOLTS_MAX: f64 = 10.0;

@@ -309,6 +309,31 @@ impl Observer {
         }
     }
 
+    /// Sets the weights to the smallest (minimum-norm) ones whose estimate at the current
+    /// sample is `d0`, `theta = d0 phi / |phi|^2`, projected onto the bound, and returns the
+    /// estimate they give: the bumpless start ([`crate::smbc::Start::Bumpless`]). Call it
+    /// after the sample's [`Observer::step`] / [`Observer::step_velocity`]; the held estimate
+    /// is updated, so the next sample's filter sees it. A non-finite `d0` or a zero `phi`
+    /// leaves the weights as they are.
+    pub fn start_at(&mut self, d0: f64) -> f64 {
+        let phi2: f64 = self.phi.iter().map(|p| p * p).sum();
+        if phi2 > 0.0 && d0.is_finite() {
+            for (t, p) in self.theta.iter_mut().zip(&self.phi) {
+                *t = d0 * p / phi2;
+            }
+            let norm = self.norm();
+            if norm > self.params.theta_max {
+                let r = self.params.theta_max / norm;
+                self.theta.iter_mut().for_each(|t| *t *= r);
+            }
+        }
+        let d_hat = RbfNetwork::output(&self.theta, &self.phi);
+        if let Some(held) = self.last.as_mut() {
+            held.d_hat = d_hat;
+        }
+        d_hat
+    }
+
     /// Records the command `u` (V) applied until the next sample, after saturation.
     pub fn commit(&mut self, u: f64) {
         let g3 = self.pending_terms.g3(FlowBranch::of(u));
@@ -384,15 +409,33 @@ impl NndoSmbc {
         r: &Reference,
     ) -> Command {
         let input = [x.x1 - r.pos, x.x2 - r.vel, x.x3 - r.acc];
+        let bumpless = self.smbc.first_bumpless_sample();
         let (law, obs, out) = match self.smbc.params().estimate_channel {
             EstimateChannel::Acceleration => {
+                let mut obs = self.observer.step(dt, terms, input);
+                if bumpless {
+                    // At steady state with the valve centred, x3' = 0 = g3 0 + f + D; the
+                    // command (n_eq - D_hat)/g3 is then zero with n_eq = D_hat.
+                    obs.d_hat = self.observer.start_at(-terms.f);
+                    obs.theta_norm = self.observer.norm();
+                    self.smbc.start_integral(x, terms.f, r, obs.d_hat);
+                }
                 let law = self.smbc.law(x, terms.f, r);
-                let obs = self.observer.step(dt, terms, input);
                 let out = self.smbc.command(&law, terms, obs.d_hat);
                 (law, obs, out)
             }
             EstimateChannel::Velocity => {
-                let obs = self.observer.step_velocity(dt, x.x2, terms, input);
+                let mut obs = self.observer.step_velocity(dt, x.x2, terms, input);
+                if bumpless {
+                    // At steady state x2' = 0 = x3 + D: the pressures hold the load.
+                    obs.d_hat = self.observer.start_at(-x.x3);
+                    obs.theta_norm = self.observer.norm();
+                    let corrected = ChainState {
+                        x3: x.x3 + obs.d_hat,
+                        ..*x
+                    };
+                    self.smbc.start_integral(&corrected, terms.f, r, 0.0);
+                }
                 let law = self
                     .smbc
                     .law_with_velocity_disturbance(x, terms.f, r, obs.d_hat);
@@ -431,7 +474,8 @@ impl Controller for NndoSmbc {
             self.observer.restart_filter();
             return Command::refused(fault);
         }
-        let (x, terms) = self.smbc.measure(measurement);
+        let m = self.smbc.filter(dt, measurement);
+        let (x, terms) = self.smbc.measure(&m);
         let c = self.update_chain(dt, &x, &terms, reference);
         self.smbc
             .integrate(dt, c.diagnostics.tracking_error, c.volts, c.saturated);
@@ -440,13 +484,14 @@ impl Controller for NndoSmbc {
 
     fn reset(&mut self) {
         self.observer.reset();
-        self.smbc.reset();
+        Controller::reset(&mut self.smbc);
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::smbc::Start;
 
     #[test]
     fn tau_filter_matches_the_exact_solution_for_a_constant_disturbance() {
@@ -516,6 +561,7 @@ mod tests {
         .unwrap();
         let r = Reference::hold(0.0);
         let log = crate::smbc::tests::simulate_velocity_disturbance(
+            ChainState::default(),
             100.0,
             0.002,
             6.0,
@@ -587,6 +633,7 @@ mod tests {
         let mut plain = Smbc::new(crate::smbc::tests::moderate(0.0)).unwrap();
         let r = Reference::hold(0.0);
         let without = crate::smbc::tests::simulate_velocity_disturbance(
+            ChainState::default(),
             100.0,
             0.002,
             6.0,
@@ -600,5 +647,50 @@ mod tests {
         let e_without = rms(without.iter().filter(|s| s.0 >= 5.0).map(|s| s.1.x1));
         let e_with = window(&log, 5.0, 6.0, |s| s.1);
         assert!(e_with < 0.5 * e_without, "{e_with} vs {e_without}");
+    }
+
+    #[test]
+    fn bumpless_start_holds_a_loaded_rod_at_rest() {
+        // A 1.5 kN load on a 1 t mass held at equilibrium (x3 = 1.5 balances d2 = -1.5):
+        // started from zero weights the observer must learn the load and the rod moves;
+        // started bumpless (D_hat = -x3 on the first sample) nothing moves at all.
+        let d2 = -1.5;
+        let x0 = ChainState {
+            x3: -d2,
+            ..ChainState::default()
+        };
+        let run = |start: Start| {
+            let mut ctrl = NndoSmbc::new(NndoSmbcParams {
+                smbc: SmbcParams {
+                    estimate_channel: EstimateChannel::Velocity,
+                    start,
+                    ..crate::smbc::tests::moderate(0.0)
+                },
+                observer: ObserverParams::default(),
+            })
+            .unwrap();
+            let r = Reference::hold(0.0);
+            let log = crate::smbc::tests::simulate_velocity_disturbance(
+                x0,
+                100.0,
+                0.002,
+                2.0,
+                &|_| d2,
+                &mut |dt, x, terms| {
+                    let c = ctrl.update_chain(dt, x, terms, &r);
+                    assert!(c.diagnostics.observer.unwrap().theta_norm <= 1e4);
+                    c
+                },
+            );
+            let first = log[0].2.diagnostics.observer.unwrap().d_hat;
+            let max_e = log.iter().map(|s| s.1.x1.abs()).fold(0.0, f64::max);
+            (first, max_e)
+        };
+        let (d_zero, e_zero) = run(Start::Zero);
+        let (d_started, e_started) = run(Start::Bumpless);
+        assert_eq!(d_zero, 0.0);
+        assert!((d_started - d2).abs() < 1e-12, "{d_started}");
+        assert!(e_zero > 1e-4, "{e_zero}");
+        assert!(e_started < 1e-6 * e_zero, "{e_started} vs {e_zero}");
     }
 }

@@ -70,6 +70,31 @@
 //! corrected acceleration `x3 + d2_hat`, which removes the bias described above at its
 //! source (see [`crate::nndo`]).
 //!
+//! # Bumpless start (optional, `start = "bumpless"`; default `zero` = the paper's)
+//!
+//! A rod at rest under a load is held by its pressures with the valve centred, so `x3 =
+//! (A1 P1 - A2 P2)/m` reads as an acceleration the rod does not have. Started from `e0 = 0`,
+//! the law's first commands fight that phantom acceleration before the integral (or an
+//! observer) has learnt it. With `start = "bumpless"` the first sample after a reset,
+//! assumed at steady state, sets the states so that the first equivalent command is the
+//! holding one, 0 V ([`Smbc::start_integral`]: `n_eq` is affine in `e0`, solved exactly;
+//! [`crate::Observer::start_at`]: the minimum-norm weights whose estimate is the static
+//! balance, `D = -x3` on the velocity channel, `D = -f` on the `x3` channel), the classic
+//! bumpless transfer of industrial PID. Inside a static-friction band the pressures balance
+//! the load only up to the breakaway force, so the started estimate is then off by up to
+//! that force (`hil paper`'s ramp starts stuck: see docs/paper.md).
+//!
+//! # Measurement low-pass (optional, `pressure_filter_hz`, `velocity_filter_hz`; default
+//! none = the paper's)
+//!
+//! First-order low-passes ([`crate::filter`]) on both measured pressures and on the
+//! measured velocity before `x3`, `g3` and `f` are computed ([`Smbc::filter`]). The law
+//! feeds `x3` back with a gain of about `(c + k1 + k2 + h)/g3` (0.59 V per m/s^2 with the
+//! bench gains) and `x2` with about `h (c + k1 + k2)/g3` (77 V per m/s), so sensor noise
+//! and the hydraulic mode's ringing (the ~30 Hz stick-slip of `hil paper`'s ramp) reach
+//! the valve command. A filter trades that against phase lag in the loops it sits in: keep
+//! `fc` well above the tracking bandwidth and check the closed loop (docs/paper.md).
+//!
 //! # Parameters
 //!
 //! Defaults: `c = 1, h = 150, eta = 4` (Table 2), `k1 = 456, k2 = 158` (the paper's PSO
@@ -101,6 +126,7 @@
 //!   and saturates in the right direction anyway; the floor only keeps it finite (no
 //!   division by zero, no NaN) and is reported in the diagnostics.
 
+use crate::filter::MeasurementFilter;
 use crate::gains::{GainsError, check_non_negative, check_positive};
 use crate::model::{FlowBranch, ModelTerms, PlantModel};
 use crate::{
@@ -126,6 +152,13 @@ pub struct SmbcParams {
     pub ki: f64,
     /// Where an observer's estimate enters this law (used by [`crate::NndoSmbc`] only).
     pub estimate_channel: EstimateChannel,
+    /// How the law's internal states start ([`Start`]; the paper's: from zero).
+    pub start: Start,
+    /// Corner frequency of a first-order low-pass on the measured pressures, Hz; `None` =
+    /// the paper's (unfiltered).
+    pub pressure_filter_hz: Option<f64>,
+    /// The same on the measured velocity, Hz; `None` = the paper's (unfiltered).
+    pub velocity_filter_hz: Option<f64>,
     /// Boundary-layer width `phi`, m/s^2; `None` = the paper's `sgn(s)`.
     pub boundary_layer: Option<f64>,
     /// The `g3` floor as a fraction of [`PlantModel::g3_nominal`].
@@ -146,6 +179,9 @@ impl Default for SmbcParams {
             k2: 158.0,
             ki: 0.0,
             estimate_channel: EstimateChannel::Acceleration,
+            start: Start::Zero,
+            pressure_filter_hz: None,
+            velocity_filter_hz: None,
             boundary_layer: None,
             g3_floor_fraction: 0.05,
             output_limit: VOLTS_MAX,
@@ -165,6 +201,14 @@ impl SmbcParams {
         check_non_negative("ki", self.ki)?;
         if let Some(phi) = self.boundary_layer {
             check_positive("boundary_layer", phi)?;
+        }
+        for (field, fc) in [
+            ("pressure_filter_hz", self.pressure_filter_hz),
+            ("velocity_filter_hz", self.velocity_filter_hz),
+        ] {
+            if let Some(fc) = fc {
+                check_positive(field, fc)?;
+            }
         }
         check_positive("g3_floor_fraction", self.g3_floor_fraction)?;
         check_positive("output_limit", self.output_limit)?;
@@ -197,6 +241,38 @@ impl EstimateChannel {
         match name {
             "acceleration" => Some(Self::Acceleration),
             "velocity" => Some(Self::Velocity),
+            _ => None,
+        }
+    }
+}
+
+/// How the controller's internal states (the integral `e0`, an observer's weights) start
+/// on the first sample after a reset (`start` in a gains file).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Start {
+    /// From zero (the paper's: it says nothing, zero is the literature's default).
+    #[default]
+    Zero,
+    /// Bumpless: from the values that make the first command the holding command (0 V:
+    /// the zero-lapped valve centred holds a rod at rest whatever its load), assuming the
+    /// first sample is at steady state. See the [module docs](self), "Bumpless start".
+    Bumpless,
+}
+
+impl Start {
+    /// The gains-file name: `zero` or `bumpless`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Zero => "zero",
+            Self::Bumpless => "bumpless",
+        }
+    }
+
+    /// Parses [`Start::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "zero" => Some(Self::Zero),
+            "bumpless" => Some(Self::Bumpless),
             _ => None,
         }
     }
@@ -261,6 +337,10 @@ pub struct Smbc {
     g3_floor: f64,
     /// `e0`, the integral of `e1`, m s (stays 0 when `ki = 0`).
     integral: f64,
+    /// Whether the first sample since the last reset has been seen ([`Start`]).
+    started: bool,
+    /// The optional low-passes on the measured pressures and velocity.
+    filter: MeasurementFilter,
 }
 
 impl Smbc {
@@ -271,6 +351,8 @@ impl Smbc {
             g3_floor: params.g3_floor_fraction * params.model.g3_nominal(),
             params,
             integral: 0.0,
+            started: false,
+            filter: MeasurementFilter::new(params.pressure_filter_hz, params.velocity_filter_hz),
         })
     }
 
@@ -300,6 +382,34 @@ impl Smbc {
         if !winds_up {
             self.integral += e1 * dt;
         }
+    }
+
+    /// Bumpless start of the integral: sets `e0` so that the equivalent-control numerator
+    /// `n_eq` of the law at `x` equals `target` (m/s^3; 0 = a zero equivalent command).
+    /// `n_eq` is affine in `e0`, so two evaluations give the exact solution. No-op when
+    /// `ki = 0` (nothing to start) or when `e0` does not reach `n_eq`.
+    pub fn start_integral(&mut self, x: &ChainState, f: f64, r: &Reference, target: f64) {
+        if self.params.ki == 0.0 {
+            return;
+        }
+        self.integral = 0.0;
+        let n0 = self.law(x, f, r).n_eq;
+        self.integral = 1.0;
+        let slope = self.law(x, f, r).n_eq - n0;
+        let e0 = (target - n0) / slope;
+        self.integral = if slope != 0.0 && e0.is_finite() {
+            e0
+        } else {
+            0.0
+        };
+    }
+
+    /// Whether this is the first sample since a reset with [`Start::Bumpless`] (and marks
+    /// it seen): the caller then starts its states.
+    pub(crate) fn first_bumpless_sample(&mut self) -> bool {
+        let first = !self.started;
+        self.started = true;
+        first && self.params.start == Start::Bumpless
     }
 
     /// The law evaluated on `x3 + d2_hat`: `d2_hat` is an estimate of `d2` in
@@ -421,6 +531,12 @@ impl Smbc {
         }
     }
 
+    /// The measurement through the optional low-passes (`dt` since the previous sample;
+    /// the first sample passes through and initialises them).
+    pub fn filter(&mut self, dt: f64, m: &Measurement) -> Measurement {
+        self.filter.apply(dt, m)
+    }
+
     /// Model terms and chain states from a measurement.
     pub fn measure(&self, m: &Measurement) -> (ChainState, ModelTerms) {
         let terms = self
@@ -447,7 +563,11 @@ impl Controller for Smbc {
         if let Some(fault) = check_inputs(dt, measurement, reference) {
             return Command::refused(fault);
         }
-        let (x, terms) = self.measure(measurement);
+        let m = self.filter(dt, measurement);
+        let (x, terms) = self.measure(&m);
+        if self.first_bumpless_sample() {
+            self.start_integral(&x, terms.f, reference, 0.0);
+        }
         let c = self.update_chain(&x, &terms, reference);
         self.integrate(dt, c.diagnostics.tracking_error, c.volts, c.saturated);
         c
@@ -455,6 +575,8 @@ impl Controller for Smbc {
 
     fn reset(&mut self) {
         self.integral = 0.0;
+        self.started = false;
+        self.filter.reset();
     }
 }
 
@@ -467,13 +589,14 @@ pub(crate) mod tests {
     /// integrated in 10 Euler substeps). `control` gets the period, the states and the
     /// model terms (`g3` on both branches, `f = 0`, the true `x3`) and returns the volts.
     pub(crate) fn simulate_velocity_disturbance(
+        x0: ChainState,
         g3: f64,
         dt: f64,
         duration: f64,
         d2: &dyn Fn(f64) -> f64,
         control: &mut dyn FnMut(f64, &ChainState, &ModelTerms) -> Command,
     ) -> Vec<(f64, ChainState, Command)> {
-        let mut x = ChainState::default();
+        let mut x = x0;
         let mut out = Vec::new();
         let n = (duration / dt).round() as usize;
         for k in 0..n {
@@ -591,11 +714,18 @@ pub(crate) mod tests {
     fn steady_error(ki: f64, d2: f64) -> f64 {
         let mut smbc = Smbc::new(moderate(ki)).unwrap();
         let r = Reference::hold(0.0);
-        let log = simulate_velocity_disturbance(100.0, 0.002, 30.0, &|_| d2, &mut |dt, x, t| {
-            let c = smbc.update_chain(x, t, &r);
-            smbc.integrate(dt, c.diagnostics.tracking_error, c.volts, c.saturated);
-            c
-        });
+        let log = simulate_velocity_disturbance(
+            ChainState::default(),
+            100.0,
+            0.002,
+            30.0,
+            &|_| d2,
+            &mut |dt, x, t| {
+                let c = smbc.update_chain(x, t, &r);
+                smbc.integrate(dt, c.diagnostics.tracking_error, c.volts, c.saturated);
+                c
+            },
+        );
         log.last().unwrap().1.x1
     }
 
@@ -662,5 +792,102 @@ pub(crate) mod tests {
         let plain = Smbc::new(SmbcParams::default()).unwrap();
         assert_eq!(plain.switching(1e-9), 1.0);
         assert_eq!(plain.switching(0.0), 0.0);
+    }
+
+    #[test]
+    fn bumpless_start_solves_the_integral_for_a_zero_first_command() {
+        // At rest on the reference, the pressures holding a load: x3 = 1.5 m/s^2 is no
+        // acceleration. From e0 = 0 the law fights it; started, its u_eq is exactly 0.
+        let (c, h, k1, k2, ki) = (1.0, 20.0, 5.0, 5.0, 50.0);
+        let mut smbc = Smbc::new(moderate(ki)).unwrap();
+        let x = ChainState {
+            x1: 0.1,
+            x2: 0.0,
+            x3: 1.5,
+        };
+        let (r, t) = (Reference::hold(0.1), terms(100.0, 0.0));
+        let from_zero = smbc.update_chain(&x, &t, &r).diagnostics.sliding.unwrap();
+        assert!(from_zero.u_eq < -0.1, "{}", from_zero.u_eq);
+        smbc.start_integral(&x, 0.0, &r, 0.0);
+        let started = smbc.update_chain(&x, &t, &r).diagnostics.sliding.unwrap();
+        assert!(started.u_eq.abs() < 1e-12, "{}", started.u_eq);
+        // By hand (e1 = e1' = 0, x2 = 0, f = 0): n_eq = -(c + k1 + k2 + h) x3
+        // - ki e0 (1 + h (c + k2)) = 0.
+        let hand = -(c + k1 + k2 + h) * x.x3 / (ki * (1.0 + h * (c + k2)));
+        assert!(
+            (smbc.integral() - hand).abs() < 1e-12 * hand.abs(),
+            "{hand}"
+        );
+        // ki = 0 (the paper's law): nothing to start.
+        let mut paper = Smbc::new(moderate(0.0)).unwrap();
+        paper.start_integral(&x, 0.0, &r, 0.0);
+        assert_eq!(paper.integral(), 0.0);
+    }
+
+    #[test]
+    fn bumpless_start_acts_on_the_first_update_after_each_reset() {
+        let params = SmbcParams {
+            start: Start::Bumpless,
+            ..moderate(50.0)
+        };
+        let mut smbc = Smbc::new(params).unwrap();
+        // Cap pressure above the rod's: x3 > 0 at rest (a load pushing the rod in).
+        let m = Measurement {
+            position: 0.2,
+            velocity: 0.0,
+            p_cap: 8e6,
+            p_rod: 6e6,
+        };
+        let r = Reference::hold(0.2);
+        let u_eq = |c: &Command| c.diagnostics.sliding.unwrap().u_eq;
+        let first = smbc.update(0.002, &m, &r);
+        assert!(u_eq(&first).abs() < 1e-9, "{}", u_eq(&first));
+        assert!(smbc.integral() != 0.0);
+        Controller::reset(&mut smbc);
+        assert_eq!(smbc.integral(), 0.0);
+        let again = smbc.update(0.002, &m, &r);
+        assert!(u_eq(&again).abs() < 1e-9);
+        // The default (the paper's): the phantom acceleration is fought.
+        let mut zero = Smbc::new(moderate(50.0)).unwrap();
+        assert!(u_eq(&zero.update(0.002, &m, &r)).abs() > 0.1);
+    }
+
+    #[test]
+    fn measurement_filters_follow_the_params_and_reset_with_the_controller() {
+        let mut smbc = Smbc::new(SmbcParams {
+            pressure_filter_hz: Some(10.0),
+            ..SmbcParams::default()
+        })
+        .unwrap();
+        let at = |p: f64| Measurement {
+            position: 0.2,
+            velocity: p * 0.01 / 1e6,
+            p_cap: p,
+            p_rod: p,
+        };
+        let r = Reference::hold(0.2);
+        smbc.update(0.002, &at(5e6), &r);
+        let f = smbc.filter(0.002, &at(6e6));
+        assert!(f.p_cap > 5e6 && f.p_cap < 6e6, "{}", f.p_cap);
+        assert_eq!(
+            f.velocity,
+            at(6e6).velocity,
+            "velocity not configured: unfiltered"
+        );
+        Controller::reset(&mut smbc);
+        assert_eq!(
+            smbc.filter(0.002, &at(6e6)).p_cap,
+            6e6,
+            "reset: passes through"
+        );
+        for field in ["pressure_filter_hz", "velocity_filter_hz"] {
+            let mut bad = SmbcParams::default();
+            match field {
+                "pressure_filter_hz" => bad.pressure_filter_hz = Some(0.0),
+                _ => bad.velocity_filter_hz = Some(-1.0),
+            }
+            let e = bad.validate().unwrap_err();
+            assert_eq!(e.field(), Some(field), "{e}");
+        }
     }
 }

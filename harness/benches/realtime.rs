@@ -1,5 +1,7 @@
-//! Real-time benchmark: `fixtures/scenarios/bucket_step.toml` at 500 Hz in real time
-//! against the reference controller process, on an idle machine and with a CPU hog.
+//! Real-time benchmark: a scenario with a `[realtime]` table, by default
+//! `fixtures/scenarios/bucket_step_realtime.toml` (the paper's bucket step at 500 Hz), run
+//! in real time for 60 s against the reference controller process, on an idle machine and
+//! with a CPU hog.
 //!
 //! A bench binary rather than criterion: one sample is a whole real-time run, and the
 //! figures that matter are its deadline misses and the harness's cycle lateness
@@ -8,17 +10,23 @@
 //!
 //! ```text
 //! cargo build --release --bins
-//! cargo bench -p harness --bench realtime           # HIL_RT_BENCH_S=N (default 60)
+//! cargo bench -p harness --bench realtime
 //! ```
 //!
-//! `HIL_RT_BENCH_SPIN_US=N` sets the spin window (default 200); the runner puts the
-//! controller under `SCHED_FIFO` 70 by default (`--controller-rt-priority`);
-//! `HIL_RT_BENCH_CTRL_FIFO=N` starts it under `chrt -f N` instead (the same, from outside).
+//! The timing set-up comes from the scenario, as for `hil run`: its `[realtime]` table
+//! (spin window, priorities, CPUs, mlock; a field left out takes `hil run`'s default),
+//! taken through [`harness::runner::run_with`] exactly as `hil run SCENARIO` calls it, so
+//! the bench measures what the file would get. The environment chooses the rest:
 //!
-//! Cases, each through [`harness::runner::run_with`] exactly as `hil run --mode realtime`
-//! calls it, with the default real-time requests (`SCHED_FIFO` 80 for the harness and 70
-//! for the controller, the harness on the last CPU, the controller on the one before,
-//! memory locked, 200 µs spin):
+//! * `HIL_RT_BENCH_SCENARIO=FILE`: another scenario (relative to the workspace root, or
+//!   absolute); it runs in real time whatever its `mode`, with this build's
+//!   `bench-controller` as its controller's program (its arguments kept);
+//! * `HIL_RT_BENCH_S=N`: each case's duration, s (default 60; the file's is overridden);
+//! * `HIL_RT_BENCH_SPIN_US=N`: overrides the file's `spin_us`, as `--spin-us N` does;
+//! * `HIL_RT_BENCH_CTRL_FIFO=N`: starts the controller under `chrt -f N` (its priority set
+//!   from outside) instead of the runner's `controller_rt_priority`.
+//!
+//! Cases:
 //!
 //! * `idle`: nothing else running (as far as this benchmark can tell);
 //! * `cpu hog`: a busy-loop process (this binary re-executed with `--hog CPU`) pinned to
@@ -27,18 +35,96 @@
 //! For each: what was granted, deadline misses, late commands, cycle lateness
 //! p50/p99/p99.9/max, controller latency p50/p99/max and the plant's step time, next to
 //! issue 4's targets (zero misses, lateness p99 under 50 µs on an idle machine). The
-//! figures are reported as measured; the benchmark fails only if a run cannot be carried
-//! out or ends in a controller fault.
+//! figures are reported as measured (a watchdog trip under load included); the benchmark
+//! fails only if a run cannot be carried out or is aborted.
 
 mod common;
 
 use std::path::Path;
 use std::process::{Child, Command, ExitCode};
 
-use harness::realtime::{RealtimeOptions, sched};
+use harness::realtime::{RealtimeOptions, Settings, sched};
 use harness::report::{Report, Verdict};
 use harness::runner::{self, RunOptions};
-use harness::scenario::Mode;
+use harness::scenario::{Mode, Scenario};
+
+/// The scenario run unless `HIL_RT_BENCH_SCENARIO` names another.
+const DEFAULT_SCENARIO: &str = "fixtures/scenarios/bucket_step_realtime.toml";
+
+/// What the environment sets: which scenario, for how long, and the overrides.
+struct Bench {
+    /// The scenario (relative to the workspace root, or absolute).
+    scenario: String,
+    /// Each case's duration, s.
+    seconds: f64,
+    /// `HIL_RT_BENCH_SPIN_US`, as `--spin-us` (over the file's `spin_us`).
+    spin_us: Option<u64>,
+    /// `HIL_RT_BENCH_CTRL_FIFO`: the controller under `chrt -f N`.
+    chrt: Option<u32>,
+}
+
+/// A variable of the environment parsed, `None` if unset; set but unparsable is an error
+/// (a typo must not silently measure the default).
+fn env<T: std::str::FromStr>(name: &str) -> Result<Option<T>, String> {
+    match std::env::var(name) {
+        Err(_) => Ok(None),
+        Ok(v) => v
+            .parse()
+            .map(Some)
+            .map_err(|_| format!("{name}={v}: not a valid value")),
+    }
+}
+
+impl Bench {
+    /// Reads the `HIL_RT_BENCH_*` variables.
+    fn from_env() -> Result<Bench, String> {
+        Ok(Bench {
+            scenario: env("HIL_RT_BENCH_SCENARIO")?.unwrap_or_else(|| DEFAULT_SCENARIO.into()),
+            seconds: env("HIL_RT_BENCH_S")?.unwrap_or(60.0),
+            spin_us: env("HIL_RT_BENCH_SPIN_US")?,
+            chrt: env("HIL_RT_BENCH_CTRL_FIFO")?,
+        })
+    }
+
+    /// The scenario as the cases run it: in real time, for `seconds`, with `controller`
+    /// (under `chrt -f N` with `HIL_RT_BENCH_CTRL_FIFO`).
+    fn scenario(&self, controller: &Path) -> Result<Scenario, String> {
+        let mut scenario = common::scenario(&self.scenario, Some(self.seconds), controller)?;
+        scenario.file.mode = Mode::Realtime;
+        if let Some(prio) = self.chrt {
+            let cmd = &mut scenario.file.controller.command;
+            for (i, a) in ["chrt", "-f", &prio.to_string()].into_iter().enumerate() {
+                cmd.insert(i, a.to_string());
+            }
+        }
+        Ok(scenario)
+    }
+
+    /// The real-time options: the overrides over the scenario's `[realtime]` table over
+    /// the defaults, layered as `hil run` layers its flags. Under `chrt` the runner leaves
+    /// the controller's priority alone (it would replace chrt's).
+    fn options(&self, scenario: &Scenario) -> RealtimeOptions {
+        Settings {
+            spin_us: self.spin_us,
+            controller_rt_priority: self.chrt.map(|_| None),
+            ..Settings::default()
+        }
+        .over(scenario.file.realtime.settings())
+        .options()
+    }
+}
+
+/// One case: `scenario` prepared into `out` and run with `rt`.
+fn run_once(scenario: Scenario, out: &Path, rt: &RealtimeOptions) -> Result<Report, String> {
+    let prepared = common::prepare(scenario, out)?;
+    let report =
+        runner::run_with(prepared, &RunOptions::default(), rt).map_err(|e| e.to_string())?;
+    if report.verdict == Verdict::Aborted {
+        return Err(format!("aborted: {}", report.reason));
+    }
+    // A controller fault under load (the watchdog tripped) is a measurement too.
+    Ok(report)
+}
 
 /// The hog: pinned to `cpu`, spinning until killed.
 fn hog(cpu: usize) -> ! {
@@ -61,35 +147,7 @@ impl Drop for Hog {
     }
 }
 
-fn run_once(
-    seconds: f64,
-    controller: &Path,
-    fifo: Option<u32>,
-    out: &Path,
-    rt: &RealtimeOptions,
-) -> Result<Report, String> {
-    let mut scenario = common::scenario(
-        "fixtures/scenarios/bucket_step.toml",
-        Some(seconds),
-        controller,
-    )?;
-    scenario.file.mode = Mode::Realtime;
-    if let Some(prio) = fifo {
-        let cmd = &mut scenario.file.controller.command;
-        for (i, a) in ["chrt", "-f", &prio.to_string()].into_iter().enumerate() {
-            cmd.insert(i, a.to_string());
-        }
-    }
-    let prepared = common::prepare(scenario, out)?;
-    let report =
-        runner::run_with(prepared, &RunOptions::default(), rt).map_err(|e| e.to_string())?;
-    if report.verdict == Verdict::Aborted {
-        return Err(format!("aborted: {}", report.reason));
-    }
-    // A controller fault under load (the watchdog tripped) is a measurement too.
-    Ok(report)
-}
-
+/// One case's line of figures.
 fn print(case: &str, r: &Report) {
     let Some(rt) = &r.realtime else {
         println!("{case}: no realtime figures");
@@ -102,7 +160,7 @@ fn print(case: &str, r: &Report) {
     println!(
         "{case:<8} {:>6} ticks  misses {:>4}  late cmds {:>3}  lateness p50/p99/p99.9/max {:>6.1}/{:>6.1}/{:>7.1}/{:>7.1} us  \
          ctrl latency p50/p99/max {:>5.0}/{:>5.0}/{:>6.0} us  plant step p99 {:>5.1} us, overruns {}  \
-         [fifo {} cpu {:?} ctrl cpu {:?} ctrl fifo {:?} mlock {}] verdict {}",
+         [spin {:.0} us fifo {} cpu {:?} ctrl cpu {:?} ctrl fifo {:?} mlock {}] verdict {}",
         l.samples,
         r.can.deadline_misses,
         rt.late_commands,
@@ -115,6 +173,7 @@ fn print(case: &str, r: &Report) {
         c.max,
         p.p99,
         rt.plant_overruns,
+        rt.spin_us,
         g.priority
             .filter(|_| g.sched_fifo)
             .map_or("no".into(), |p| p.to_string()),
@@ -137,35 +196,38 @@ fn main() -> ExitCode {
     if let Some(i) = args.iter().position(|a| a == "--hog") {
         hog(args.get(i + 1).and_then(|c| c.parse().ok()).unwrap_or(0));
     }
-    let seconds: f64 = std::env::var("HIL_RT_BENCH_S")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(60.0);
-    let controller = match common::controller("cargo build --release --bins") {
-        Ok(c) => c,
+    let set_up = Bench::from_env().and_then(|bench| {
+        let controller = common::controller("cargo build --release --bins")?;
+        let scenario = bench.scenario(&controller)?;
+        Ok((bench, scenario))
+    });
+    let (bench, scenario) = match set_up {
+        Ok(b) => b,
         Err(e) => {
             eprintln!("realtime bench: {e}");
             return ExitCode::FAILURE;
         }
     };
-    let mut rt = RealtimeOptions::default();
-    if let Some(us) = std::env::var("HIL_RT_BENCH_SPIN_US")
-        .ok()
-        .and_then(|s| s.parse().ok())
-    {
-        rt.spin = std::time::Duration::from_micros(us);
-    }
-    let fifo: Option<u32> = std::env::var("HIL_RT_BENCH_CTRL_FIFO")
-        .ok()
-        .and_then(|s| s.parse().ok());
+    let rt = bench.options(&scenario);
+    let period = scenario.file.period;
     println!(
-        "realtime bench: bucket_step, 500 Hz, {seconds} s per case, {} CPUs allowed {:?}, harness CPU {:?}, controller CPU {:?}, spin {:?}, controller SCHED_FIFO {:?}",
+        "realtime bench: {} ({}), {:.0} Hz, {} s per case, {} CPUs allowed {:?}, harness CPU {:?} SCHED_FIFO {:?}, \
+         controller CPU {:?} SCHED_FIFO {:?}{}, spin {:?} (at most half the period), mlock {}",
+        scenario.file.name,
+        bench.scenario,
+        1.0 / period,
+        bench.seconds,
         std::thread::available_parallelism().map_or(0, |n| n.get()),
         sched::allowed_cpus(),
         rt.request.cpu,
+        rt.request.priority,
         rt.request.controller_cpu,
+        rt.request.controller_priority,
+        bench
+            .chrt
+            .map_or(String::new(), |n| format!(" (under chrt -f {n})")),
         rt.spin,
-        fifo
+        rt.request.mlock,
     );
     println!(
         "targets (issue 4): idle: 0 deadline misses, cycle lateness p99 < 50 us; with a hog: as measured"
@@ -188,7 +250,7 @@ fn main() -> ExitCode {
             None
         };
         let out = tmp.join(case.replace(' ', "_"));
-        match run_once(seconds, &controller, fifo, &out, &rt) {
+        match run_once(scenario.clone(), &out, &rt) {
             Ok(r) => print(case, &r),
             Err(e) => {
                 eprintln!("{case}: {e}");

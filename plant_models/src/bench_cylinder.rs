@@ -100,8 +100,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, ParamDoc, Validator};
 use crate::faults::{
-    ActuatorFaultTargets, FaultClass, FaultError, FaultKind, FaultTargetSpec, check_target,
-    supply_target,
+    ActuatorFaultTargets, FaultClass, FaultError, FaultKind, FaultTargetSpec, SupplyFault,
+    check_target, supply_target,
 };
 use crate::hydraulics::circuit::substeps;
 use crate::hydraulics::{
@@ -336,7 +336,7 @@ pub struct BenchCylinder {
     params: BenchCylinderParams,
     act: Actuator,
     supply: Supply,
-    supply_drop: f64,
+    supply_fault: SupplyFault,
     x: f64,
     v: f64,
     f_ext: f64,
@@ -438,7 +438,7 @@ impl BenchCylinder {
         let act = Actuator::new(&params.actuator());
         let mut s = Self {
             supply: Supply::from(&params.supply),
-            supply_drop: 0.0,
+            supply_fault: SupplyFault::default(),
             act,
             x: 0.0,
             v: 0.0,
@@ -485,10 +485,7 @@ impl BenchCylinder {
 
     /// The supply pressures in force (after a supply-drop fault).
     pub fn supply(&self) -> Supply {
-        Supply {
-            pressure: (self.supply.pressure - self.supply_drop).max(self.supply.return_pressure),
-            return_pressure: self.supply.return_pressure,
-        }
+        self.supply_fault.apply(self.supply)
     }
 
     /// Jacobian of `(x, v, e1, e2)' ` at the current state, spool and load: for modal
@@ -577,7 +574,7 @@ impl Plant for BenchCylinder {
         self.v = 0.0;
         self.f_ext = p.initial.external_force;
         self.time = 0.0;
-        self.supply_drop = 0.0;
+        self.supply_fault.reset();
         *self.act.faults_mut() = Default::default();
         let level = p
             .initial
@@ -645,8 +642,7 @@ impl Plant for BenchCylinder {
     fn set_fault(&mut self, target: &str, kind: FaultKind) -> Result<(), FaultError> {
         kind.validate()?;
         check_target(&self.targets(), target, kind.class())?;
-        if let FaultKind::SupplyPressureDrop { drop } = kind {
-            self.supply_drop = drop;
+        if self.supply_fault.set(kind) {
             return Ok(());
         }
         let spool_now = self.act.spool_opening();
@@ -656,15 +652,15 @@ impl Plant for BenchCylinder {
 
     fn clear_fault(&mut self, target: &str, class: FaultClass) -> Result<bool, FaultError> {
         check_target(&self.targets(), target, class)?;
-        if class == FaultClass::SupplyPressureDrop {
-            return Ok(std::mem::replace(&mut self.supply_drop, 0.0) != 0.0);
+        if let Some(was) = self.supply_fault.clear(class) {
+            return Ok(was);
         }
         Ok(ActuatorFaultTargets::clear(self.act.faults_mut(), class))
     }
 
     fn clear_all_faults(&mut self) {
         *self.act.faults_mut() = Default::default();
-        self.supply_drop = 0.0;
+        self.supply_fault.reset();
     }
 
     fn reseed(&mut self, seed: u64) {
@@ -678,14 +674,7 @@ impl Plant for BenchCylinder {
     fn active_faults(&self) -> Vec<(String, FaultKind)> {
         let mut out = Vec::new();
         self.act_targets.active(self.act.faults(), &mut out);
-        if self.supply_drop != 0.0 {
-            out.push((
-                "supply".to_owned(),
-                FaultKind::SupplyPressureDrop {
-                    drop: self.supply_drop,
-                },
-            ));
-        }
+        self.supply_fault.active(&mut out);
         out
     }
 }

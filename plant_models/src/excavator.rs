@@ -191,8 +191,8 @@ use serde::{Deserialize, Deserializer, Serialize};
 use crate::bench_cylinder::SolverParams;
 use crate::config::{ConfigError, FieldError, ParamDoc, Validator};
 use crate::faults::{
-    ActuatorFaultTargets, FaultClass, FaultError, FaultKind, FaultTargetSpec, check_target,
-    supply_target,
+    ActuatorFaultTargets, FaultClass, FaultError, FaultKind, FaultTargetSpec, SupplyFault,
+    check_target, supply_target,
 };
 use crate::hydraulics::circuit::substeps;
 use crate::hydraulics::{
@@ -1002,7 +1002,7 @@ pub struct Excavator {
     outputs: Vec<f64>,
     f_ext: Vec<f64>,
     time: f64,
-    supply_drop: f64,
+    supply_fault: SupplyFault,
     soil: SoilModel,
     ground: (HalfSpace, Pose),
     edge: Frame,
@@ -1392,7 +1392,7 @@ impl Excavator {
             outputs: vec![0.0; n_out],
             f_ext: vec![0.0; n_cyl],
             time: 0.0,
-            supply_drop: 0.0,
+            supply_fault: SupplyFault::default(),
             soil,
             ground,
             edge,
@@ -1473,10 +1473,7 @@ impl Excavator {
 
     /// The supply pressures in force (after a supply-drop fault).
     pub fn supply(&self) -> Supply {
-        Supply {
-            pressure: (self.supply.pressure - self.supply_drop).max(self.supply.return_pressure),
-            return_pressure: self.supply.return_pressure,
-        }
+        self.supply_fault.apply(self.supply)
     }
 
     fn targets(&self) -> Vec<FaultTargetSpec> {
@@ -1734,7 +1731,7 @@ impl Plant for Excavator {
         self.world = MultibodyWorld::new(&self.model, self.gravity, self.opts, &self.initial_q);
         self.time = 0.0;
         self.f_ext.fill(0.0);
-        self.supply_drop = 0.0;
+        self.supply_fault.reset();
         self.soil_state = SoilState::default();
         self.events.clear();
         self.event_count = 0;
@@ -1865,8 +1862,7 @@ impl Plant for Excavator {
     fn set_fault(&mut self, target: &str, kind: FaultKind) -> Result<(), FaultError> {
         kind.validate()?;
         check_target(&self.targets(), target, kind.class())?;
-        if let FaultKind::SupplyPressureDrop { drop } = kind {
-            self.supply_drop = drop;
+        if self.supply_fault.set(kind) {
             return Ok(());
         }
         let c = self
@@ -1881,8 +1877,8 @@ impl Plant for Excavator {
 
     fn clear_fault(&mut self, target: &str, class: FaultClass) -> Result<bool, FaultError> {
         check_target(&self.targets(), target, class)?;
-        if class == FaultClass::SupplyPressureDrop {
-            return Ok(std::mem::replace(&mut self.supply_drop, 0.0) != 0.0);
+        if let Some(was) = self.supply_fault.clear(class) {
+            return Ok(was);
         }
         let c = self
             .cyls
@@ -1896,7 +1892,7 @@ impl Plant for Excavator {
         for c in &mut self.cyls {
             *c.act.faults_mut() = Default::default();
         }
-        self.supply_drop = 0.0;
+        self.supply_fault.reset();
     }
 
     fn active_faults(&self) -> Vec<(String, FaultKind)> {
@@ -1904,14 +1900,7 @@ impl Plant for Excavator {
         for c in &self.cyls {
             c.targets.active(c.act.faults(), &mut out);
         }
-        if self.supply_drop != 0.0 {
-            out.push((
-                "supply".to_owned(),
-                FaultKind::SupplyPressureDrop {
-                    drop: self.supply_drop,
-                },
-            ));
-        }
+        self.supply_fault.active(&mut out);
         out
     }
 

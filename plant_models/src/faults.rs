@@ -50,7 +50,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::hydraulics::ActuatorFaults;
+use crate::hydraulics::{ActuatorFaults, Supply};
 use crate::plant::{Plant, PortSpec, StepError};
 
 /// How a dropped-out sensor reads.
@@ -461,6 +461,56 @@ impl ActuatorFaultTargets {
     }
 }
 
+/// The state of the `supply` target ([`supply_target`]): a supply-pressure drop, Pa (0 =
+/// none). One per pump, so one per plant; every plant with a pump keeps one.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SupplyFault {
+    drop: f64,
+}
+
+impl SupplyFault {
+    /// Takes `kind` if it is a supply drop (`true`); any other kind is the caller's.
+    pub fn set(&mut self, kind: FaultKind) -> bool {
+        match kind {
+            FaultKind::SupplyPressureDrop { drop } => {
+                self.drop = drop;
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// Clears the drop if `class` is [`FaultClass::SupplyPressureDrop`]: `Some(it was
+    /// active)`; `None` for any other class (the caller's).
+    pub fn clear(&mut self, class: FaultClass) -> Option<bool> {
+        (class == FaultClass::SupplyPressureDrop)
+            .then(|| std::mem::replace(&mut self.drop, 0.0) != 0.0)
+    }
+
+    /// No drop.
+    pub fn reset(&mut self) {
+        self.drop = 0.0;
+    }
+
+    /// The supply in force: the nominal pressure less the drop, never below return.
+    pub fn apply(&self, nominal: Supply) -> Supply {
+        Supply {
+            pressure: (nominal.pressure - self.drop).max(nominal.return_pressure),
+            return_pressure: nominal.return_pressure,
+        }
+    }
+
+    /// Appends `("supply", the drop)` to `out` when one is active.
+    pub fn active(&self, out: &mut Vec<(String, FaultKind)>) {
+        if self.drop != 0.0 {
+            out.push((
+                "supply".to_owned(),
+                FaultKind::SupplyPressureDrop { drop: self.drop },
+            ));
+        }
+    }
+}
+
 /// The `supply` target (supply pressure drop), shared by every valve on the pump.
 pub fn supply_target() -> FaultTargetSpec {
     FaultTargetSpec {
@@ -813,5 +863,30 @@ mod tests {
         assert!(FaultKind::Noise { std_dev: -1.0 }.validate().is_err());
         assert!(FaultKind::Bias { bias: f64::NAN }.validate().is_err());
         assert!(FaultKind::ValveGain { factor: 0.5 }.validate().is_ok());
+    }
+
+    #[test]
+    fn a_supply_drop_lowers_the_supply_down_to_return_and_clears() {
+        let nominal = Supply {
+            pressure: 15e6,
+            return_pressure: 1e5,
+        };
+        let mut f = SupplyFault::default();
+        assert!(
+            !f.set(FaultKind::ValveGain { factor: 0.5 }),
+            "not the supply's"
+        );
+        assert!(f.set(FaultKind::SupplyPressureDrop { drop: 5e6 }));
+        assert_eq!(f.apply(nominal).pressure, 10e6);
+        let mut out = Vec::new();
+        f.active(&mut out);
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].0, "supply");
+        f.set(FaultKind::SupplyPressureDrop { drop: 20e6 });
+        assert_eq!(f.apply(nominal).pressure, 1e5, "never below return");
+        assert_eq!(f.clear(FaultClass::ValveStuck), None);
+        assert_eq!(f.clear(FaultClass::SupplyPressureDrop), Some(true));
+        assert_eq!(f.clear(FaultClass::SupplyPressureDrop), Some(false));
+        assert_eq!(f.apply(nominal), nominal);
     }
 }

@@ -41,8 +41,8 @@ pub struct Args {
     pub mode: Option<String>,
     // The real-time flags override the scenario's `[realtime]` table field by field; a
     // flag not given leaves the file's value (or the default) in force.
-    /// Real time: spin this long before each deadline instead of sleeping, µs [default:
-    /// 200].
+    /// Real time: spin this long before each deadline instead of sleeping, µs, at most
+    /// half the period [default: 1000].
     #[arg(long, value_name = "US")]
     pub spin_us: Option<u64>,
     /// Real time: SCHED_FIFO priority of the harness (1-99), or `none` (normal scheduler)

@@ -28,7 +28,25 @@ pub use sched::{Granted, Refusal, Request};
 pub use stats::{Histogram, RealtimeReport, TickTimes};
 
 /// Default spin window before each deadline.
-pub const DEFAULT_SPIN: Duration = Duration::from_micros(200);
+///
+/// Why 1 ms: the wake-up of a `SCHED_FIFO` thread from `clock_nanosleep` is not bounded by
+/// the harness. On the 2-vCPU VM the README's figures come from, `cyclictest -m -p80 -a1
+/// -i2000` (nothing else running) shows a 25 us mean but outliers of 0.4-0.8 ms within a
+/// minute, and the 500 Hz bench woke up to 1.8 ms late with a 200 us window (one deadline
+/// miss in 30 000 ticks) against at most 0.4 ms and no miss with 1 ms. The cost is CPU: a
+/// window of `w` keeps the harness's core busy `w / period` of the time. It is capped at
+/// half the period ([`effective_spin`]).
+pub const DEFAULT_SPIN: Duration = Duration::from_micros(1000);
+
+/// The spin window actually used for a period: `spin`, at most half the period.
+///
+/// Why the cap: a `SCHED_FIFO` thread that never sleeps trips the kernel's real-time
+/// throttling (`sched_rt_runtime_us`, by default 950 ms of every second), which then
+/// stops it for 50 ms at a time: with a window of a whole period the bench's lateness went
+/// from under 1 ms to 49 ms.
+pub fn effective_spin(spin: Duration, period: Duration) -> Duration {
+    spin.min(period / 2)
+}
 
 /// The `SCHED_FIFO` priorities Linux offers (`sched_get_priority_min/max`).
 pub const PRIORITIES: std::ops::RangeInclusive<i32> = 1..=99;
@@ -126,7 +144,7 @@ impl Clock {
         let (mono, wall) = (pacing::mono_now_ns(), bench_can::Timestamp::wall_now().0);
         Clock {
             applied,
-            pacer: Pacer::new(opts.spin),
+            pacer: Pacer::new(effective_spin(opts.spin, Duration::from_nanos(period_ns))),
             schedule: Schedule {
                 t0: mono + period_ns,
                 period: period_ns,
@@ -238,5 +256,25 @@ mod tests {
             "neither"
         );
         assert_eq!(Settings::default().options(), d);
+    }
+
+    #[test]
+    fn the_spin_window_is_capped_at_half_the_period() {
+        let ms = Duration::from_millis;
+        assert_eq!(
+            effective_spin(DEFAULT_SPIN, ms(2)),
+            ms(1),
+            "500 Hz: the default"
+        );
+        assert_eq!(
+            effective_spin(DEFAULT_SPIN, ms(1)),
+            Duration::from_micros(500)
+        );
+        assert_eq!(
+            effective_spin(ms(5), ms(2)),
+            ms(1),
+            "a whole period is refused"
+        );
+        assert_eq!(effective_spin(Duration::ZERO, ms(2)), Duration::ZERO);
     }
 }

@@ -72,7 +72,12 @@ fn a_two_second_real_time_run_reports_its_timing_and_passes() {
         g["controller_priority"] == 70 || refused.contains(&"controller_sched_fifo"),
         "{rt}"
     );
-    assert_eq!(num(&rt["spin_us"]), 200.0);
+    // The default window, capped at half the scenario's 2 ms period.
+    let spin = harness::realtime::effective_spin(
+        harness::realtime::DEFAULT_SPIN,
+        std::time::Duration::from_millis(2),
+    );
+    assert_eq!(num(&rt["spin_us"]), spin.as_secs_f64() * 1e6);
     assert_percentiles(&rt["cycle_lateness_us"], 1000);
     assert_percentiles(&rt["plant_step_us"], 1000);
     assert!(num(&rt["plant_step_us"]["p50"]) > 0.0, "{rt}");

@@ -1,0 +1,155 @@
+//! Stage 3, the finish: however the run ended, the controller is stopped and reaped,
+//! the recorders flushed, and the [`Report`] made from what was counted.
+//!
+//! Why in this order: the real-time scheduling goes first (the harness must not wait on
+//! the controller's exit at `SCHED_FIFO`), a completed run tells the controller
+//! `Finished` so that a polite one leaves by itself, and the logs are flushed before any
+//! figure is computed, so that a report never describes more than the logs show.
+
+use bench_can::CanBus;
+use bench_can::protocol::{BenchMessage, MessageKind, PlantMode, PlantStatusMsg};
+
+use super::tick::send;
+use super::{End, FINISH_WAIT, Run, RunBus, RunError, STOP_GRACE};
+use crate::metrics::Latency;
+use crate::report::{CanReport, CylinderReport, Evidence, Report, Verdict};
+use crate::supervise::Ended;
+
+impl<B: RunBus> Run<'_, B> {
+    /// Ends the run that ended as `end`: stops the controller, flushes the recorders,
+    /// returns the report.
+    pub(super) fn finish(mut self, end: End) -> Result<Report, RunError> {
+        let loop_wall = self.tick_loop_start.elapsed().as_secs_f64();
+        // The normal scheduler again before anything waits on the controller.
+        let realtime_report = self.clock.take().map(|clock| {
+            clock.finish(
+                self.grants.cpu,
+                self.grants.priority,
+                std::mem::take(&mut self.grants.refused),
+                &self.counters.latency_us,
+            )
+        });
+        if matches!(end, End::Completed) {
+            self.tell_finished()?;
+        }
+        self.show_events();
+        let (ended, stopped_by_us) = match end {
+            // Told `Finished`: a polite controller leaves by itself.
+            End::Completed => self.ctrl.finish(FINISH_WAIT, STOP_GRACE),
+            _ => self.ctrl.stop(STOP_GRACE),
+        };
+        self.rec.flush()?;
+        let wall = self.wall_start.elapsed().as_secs_f64();
+        let sim = self.k as f64 * self.period;
+
+        let verdict_hint = match &end {
+            End::Completed => None,
+            End::Aborted => Some((Verdict::Aborted, "aborted by a signal".to_string())),
+            End::ControllerFault(why) => Some((Verdict::ControllerFault, why.clone())),
+        };
+        let cylinders = self
+            .prepared
+            .cylinders
+            .iter()
+            .zip(&self.trackers)
+            .map(|(c, t)| {
+                (
+                    c.name.clone(),
+                    CylinderReport {
+                        metrics: t.metrics_for(&c.reference.steps()),
+                    },
+                )
+            })
+            .collect();
+        let can = self.can_report();
+        let mut report = Report::new(
+            &self.prepared.scenario,
+            verdict_hint,
+            sim,
+            wall,
+            loop_wall,
+            cylinders,
+            can,
+            self.counters.events,
+            self.counters.counts,
+        );
+        report.bus = self.bus_name;
+        report.realtime = realtime_report;
+        report.controller = self.controller_argv;
+        report.controller_pid = Some(self.ctrl.pid());
+        report.controller_end = Some(describe(&ended, stopped_by_us));
+        report.out_dir = self.prepared.out_dir.clone();
+        report.evidence = Evidence {
+            cylinders: self.names.into_iter().zip(self.trackers).collect(),
+            latency_us: self.counters.latency_us,
+        };
+        Ok(report)
+    }
+
+    /// A completed run: `Plant_Status` in mode `Finished` (stamped at the end of the last
+    /// tick in lockstep), and its echo logged. What the controller sends after the end is
+    /// not part of the run.
+    fn tell_finished(&mut self) -> Result<(), RunError> {
+        if !self.realtime {
+            self.bus.inner_mut().set_tick_time(self.k * self.period_ns);
+        }
+        let fin = PlantStatusMsg {
+            mode: PlantMode::Finished,
+            ..PlantStatusMsg::default()
+        };
+        let fin = self.enc.encode(&BenchMessage::PlantStatus(fin))?;
+        send(&mut self.bus, &fin.frame, &mut self.counters)?;
+        // Only our own echo.
+        while let Some(rx) = self.bus.try_recv()? {
+            if rx.own {
+                self.log(&rx)?;
+            }
+        }
+        self.take_bus_events();
+        Ok(())
+    }
+
+    /// The report's `can` section from the counts, the wire figures and the log.
+    fn can_report(&self) -> CanReport {
+        let counters = &self.counters;
+        let stats = self.bus.inner().wire_stats();
+        let alive_lost: u64 = [MessageKind::ValveCmd, MessageKind::Heartbeat]
+            .iter()
+            .filter_map(|kind| counters.alive.tracker(*kind))
+            .map(|t| t.stats().lost)
+            .sum();
+        CanReport {
+            deadline_misses: counters.deadline_misses,
+            frames_lost: alive_lost + stats.dropped,
+            crc_errors: counters.bad.crc_errors,
+            bus_load_percent: stats.load_percent(),
+            latency_us: Latency::from_samples(&counters.latency_us),
+            frames_total: self.rec.frames(),
+            frames_from_controller: counters.frames_from_controller,
+            frames_from_others: counters.frames_from_others,
+            alive_gaps: counters.bad.alive_gaps,
+            bad_frames: counters.bad.clone(),
+            send_errors: counters.send_errors,
+            sensor_frames_withheld: counters.sensor_withheld,
+            safe_state_trips: ["safe_state", "estop"]
+                .iter()
+                .filter_map(|k| counters.counts.get(*k))
+                .sum(),
+            periods: self.periods.stats(),
+            periods_untracked_frames: self.periods.untracked(),
+        }
+    }
+}
+
+/// How the controller ended, in words (the report's `controller_end`).
+fn describe(ended: &Ended, stopped_by_us: bool) -> String {
+    let by_us = if stopped_by_us {
+        " (stopped by hil)"
+    } else {
+        ""
+    };
+    match ended {
+        Ended::Exited(c) => format!("exited with status {c}{by_us}"),
+        Ended::Signalled(s) => format!("killed by signal {s}{by_us}"),
+    }
+}

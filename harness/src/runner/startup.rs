@@ -1,0 +1,227 @@
+//! Stage 1, start-up: everything before tick 0.
+//!
+//! The bus goes behind the scenario's bus faults, the recorders open, the controller is
+//! spawned (in real time given a CPU of its own and a `SCHED_FIFO` priority below the
+//! harness's), the run's state is built, and the controller's first `Ctrl_Heartbeat` is
+//! awaited within the start-up timeout. Then the clock starts: in real time tick 0's
+//! deadline is one period from now; in lockstep the bus clock is set to tick 0.
+//!
+//! Why the handshake before the clock: a controller that takes seconds to start (a
+//! model loaded, a JIT) must not turn its first ticks into deadline misses, and one that
+//! never starts must end the run as `controller_fault` before the harness takes a
+//! real-time priority it would then hold for nothing. The handshake goes to the bus
+//! directly, past the bus faults: they act from tick 0 on.
+
+use std::time::{Duration, Instant};
+
+use bench_can::faults::FaultyBus;
+use bench_can::protocol::{
+    BenchMessage, BusProfile, Cylinder, Encoder, HeartbeatMsg, Protocol, ValveCmdMsg,
+};
+
+use super::inbound::{Counters, Watch};
+use super::{End, Run, RunBus, RunError, RunOptions, recorded_outputs};
+use crate::metrics::{PeriodRecorder, TrackingRecorder};
+use crate::realtime::{self, RealtimeOptions, Refusal};
+use crate::record::{CylinderRow, Recorder};
+use crate::scenario::{Mode, Prepared};
+use crate::supervise::{ControllerSpec, Supervised};
+
+/// What the controller process was granted in real time (`None`: not asked for, or
+/// refused), and what was refused, for the report's `realtime` section.
+pub(super) struct Grants {
+    /// The CPU it is pinned to.
+    pub(super) cpu: Option<usize>,
+    /// Its `SCHED_FIFO` priority.
+    pub(super) priority: Option<i32>,
+    /// The requests the kernel refused, with why.
+    pub(super) refused: Vec<Refusal>,
+}
+
+impl Grants {
+    /// In real time, asks for the controller's CPU and priority of `rt_opts`; in lockstep
+    /// asks for nothing.
+    fn ask(ctrl: &Supervised, rt_opts: &RealtimeOptions, realtime: bool) -> Grants {
+        let mut refused: Vec<Refusal> = Vec::new();
+        // In real time, the controller gets a CPU of its own (the harness takes another).
+        let mut cpu = None;
+        if let Some(c) = rt_opts.request.controller_cpu.filter(|_| realtime) {
+            match ctrl.pin(c) {
+                Ok(()) => cpu = Some(c),
+                Err(e) => refused.push(Refusal::from_io("controller_cpu", e)),
+            }
+        }
+        // ... and a real-time priority below the harness's: on a loaded machine a
+        // controller on the normal scheduler misses deadlines whatever the harness does.
+        let mut priority = None;
+        if let Some(prio) = rt_opts.request.controller_priority.filter(|_| realtime) {
+            match ctrl.set_fifo(prio) {
+                Ok(()) => priority = Some(prio),
+                Err(e) => refused.push(Refusal::from_io("controller_sched_fifo", e)),
+            }
+        }
+        Grants {
+            cpu,
+            priority,
+            refused,
+        }
+    }
+}
+
+impl<'a, B: RunBus> Run<'a, B> {
+    /// Starts a run over `bus` (see [`super::run_on`]): up to tick 0, clock started.
+    /// `Some(end)` with it if the run ended before tick 0 (no heartbeat, the controller
+    /// exited, a signal); the finish still has to be done.
+    pub(super) fn start(
+        mut bus: B,
+        bus_name: String,
+        interface: String,
+        prepared: Prepared,
+        opts: &RunOptions<'a>,
+        rt_opts: &RealtimeOptions,
+    ) -> Result<(Self, Option<End>), RunError> {
+        let sc = &prepared.scenario.file;
+        let protocol = Protocol::bench();
+        let realtime = sc.mode == Mode::Realtime;
+        bus.set_recv_own(true)?;
+        // The harness's side of the bus goes through the scenario's bus faults (an empty
+        // plan passes every frame untouched); windows count from tick 0.
+        let schedule = prepared.scenario.faults.clone();
+        let bus = FaultyBus::new(bus, schedule.bus_plan(sc.seed));
+        let names: Vec<String> = prepared.cylinders.iter().map(|c| c.name.clone()).collect();
+        let outputs = recorded_outputs(&prepared);
+        let output_names: Vec<String> = outputs.iter().map(|(_, n)| n.clone()).collect();
+        let mut rec = Recorder::create(&prepared.out_dir, &interface, &names, &output_names)?;
+        rec.observe(opts.observer);
+        let spec = ControllerSpec {
+            argv: prepared
+                .controller_argv
+                .iter()
+                .map(|a| a.replace("{bus}", &bus_name))
+                .collect(),
+            env: sc.controller.env.clone(),
+            cwd: prepared.controller_cwd.clone(),
+        };
+        let ctrl = Supervised::spawn(&spec, &prepared.out_dir)?;
+        let grants = Grants::ask(&ctrl, rt_opts, realtime);
+
+        let period = sc.period;
+        let ticks = prepared.scenario.ticks();
+        let profile = if prepared
+            .cylinders
+            .iter()
+            .all(|c| c.cylinder == Cylinder::Bucket)
+        {
+            BusProfile::BucketOnly
+        } else {
+            BusProfile::ThreeCylinders
+        };
+        let response = Duration::from_secs_f64(sc.controller.response_timeout_s);
+        let delay = sc.controller.command_delay_ticks as usize;
+        let miss_window = if realtime {
+            "by the next tick's deadline".to_string()
+        } else {
+            format!("within {response:?}")
+        };
+        let now = Instant::now();
+        let mut run = Run {
+            clock: None,
+            ctrl,
+            rec,
+            bus,
+            plant_on: vec![false; schedule.plant.len()],
+            schedule,
+            stop: opts.stop,
+            progress: opts.progress,
+            protocol,
+            bus_name,
+            controller_argv: spec.argv,
+            output_values: vec![0.0; outputs.len()],
+            outputs,
+            realtime,
+            period,
+            period_ns: (period * 1e9).round() as u64,
+            ticks,
+            profile,
+            response,
+            miss_window,
+            grants,
+            wall_start: now,
+            tick_loop_start: now,
+            k: 0,
+            enc: Encoder::new(protocol),
+            counters: Counters::new(ticks),
+            watch: Watch::default(),
+            periods: PeriodRecorder::default(),
+            trackers: vec![TrackingRecorder::default(); prepared.cylinders.len()],
+            pipeline: std::iter::repeat_n(ValveCmdMsg::default(), delay).collect(),
+            last_cmd: ValveCmdMsg::default(),
+            inputs: vec![0.0; prepared.plant.ports().inputs().len()],
+            rows: vec![CylinderRow::default(); prepared.cylinders.len()],
+            events_shown: 0,
+            names,
+            prepared,
+        };
+        let end = run.handshake()?;
+        run.start_clock(rt_opts, end.is_none());
+        run.tick_loop_start = Instant::now();
+        Ok((run, end))
+    }
+
+    /// Waits for the controller's first heartbeat, within the start-up timeout. `Some(end)`
+    /// if the run ends here.
+    fn handshake(&mut self) -> Result<Option<End>, RunError> {
+        let timeout =
+            Duration::from_secs_f64(self.prepared.scenario.file.controller.startup_timeout_s);
+        let deadline = Instant::now() + timeout;
+        loop {
+            if self.stopped() {
+                return Ok(Some(End::Aborted));
+            }
+            if let Some(e) = self.ctrl.poll() {
+                let what = format!("controller {e} before its first heartbeat");
+                self.counters.event(0.0, "controller_exit", what.clone());
+                return Ok(Some(End::ControllerFault(what)));
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                let what =
+                    format!("no heartbeat from the controller within {timeout:?} of its start");
+                self.counters.event(0.0, "no_heartbeat", what.clone());
+                return Ok(Some(End::ControllerFault(what)));
+            }
+            let wait = (now + Duration::from_millis(20)).min(deadline);
+            // Past the bus faults: they act from tick 0 on.
+            if let Some(rx) = self.bus.inner_mut().recv(Some(wait))? {
+                self.rec.frame(&rx)?;
+                if rx.own {
+                    continue;
+                }
+                if let Some(BenchMessage::Heartbeat(HeartbeatMsg { .. })) = self
+                    .counters
+                    .check(self.protocol, &rx, 0.0)
+                    .map(|d| d.message)
+                {
+                    return Ok(None);
+                }
+            }
+        }
+    }
+
+    /// Starts the clock of tick 0. Real time (`run_ticks`: the handshake went well): the
+    /// scheduling applied, tick 0's deadline one period from now, the bus faults' windows
+    /// counted from it. Otherwise the bus clock at tick 0: 0 on virtual time, tick 0's
+    /// wall time on a bus with a clock of its own (see [`super::Joined`]).
+    fn start_clock(&mut self, rt_opts: &RealtimeOptions, run_ticks: bool) {
+        self.clock = (self.realtime && run_ticks)
+            .then(|| realtime::Clock::start(rt_opts, self.period_ns, self.ticks));
+        match &self.clock {
+            Some(clock) => self.bus.set_origin(clock.origin()),
+            None => {
+                self.bus.inner_mut().set_tick_time(0);
+                let origin = self.bus.inner().now();
+                self.bus.set_origin(origin);
+            }
+        }
+    }
+}

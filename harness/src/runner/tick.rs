@@ -1,0 +1,431 @@
+//! Stage 2, the ticks: one tick of the protocol (module [`super`]) per call of
+//! [`Run::tick`], in both modes.
+//!
+//! Why one method per step of the protocol: each step is short and has one reason to
+//! change (the frames the plant sends, how long the answer is waited for, when the
+//! watchdog trips, what the valves get), and the order between them is the contract the
+//! controller relies on; [`Run::tick`] shows that order on one screen. The steps share
+//! the run's state ([`Run`]) and nothing else: a tick in lockstep and one in real time
+//! differ only where the real-time clock is asked (`self.clock`).
+
+use std::time::Instant;
+
+use bench_can::faults::FaultyBus;
+use bench_can::frame::CanAnyFrame;
+use bench_can::protocol::{
+    BenchMessage, BusProfile, Cylinder, MotionMsg, PlantFaults, PlantMode, PlantStatusMsg,
+    PressureMsg, ReferenceMsg, SyncMsg, ValveCmdMsg,
+};
+use bench_can::{BusError, CanBus, Received};
+
+use super::inbound::{Counters, EStopInfo};
+use super::{End, Run, RunBus, RunError, SAFE_STATE_HOLD_S, plant_faults};
+use crate::record::{CylinderRow, TimingRow};
+
+impl<B: RunBus> Run<'_, B> {
+    /// Ticks from `self.k` to the last, or until the run ends early.
+    pub(super) fn tick_loop(&mut self) -> Result<End, RunError> {
+        while self.k < self.ticks {
+            if let Some(end) = self.tick()? {
+                return Ok(end);
+            }
+        }
+        Ok(End::Completed)
+    }
+
+    /// Tick `self.k`: `Some(end)` if the run ends in it (a signal, the controller's exit,
+    /// the end of a safe state's or an E-stop's hold), before the plant steps.
+    fn tick(&mut self) -> Result<Option<End>, RunError> {
+        let k = self.k;
+        if self.stopped() {
+            return Ok(Some(End::Aborted));
+        }
+        if let Some(e) = self.ctrl.poll() {
+            let what = format!("controller {e} at tick {k}");
+            self.counters
+                .event(k as f64 * self.period, "controller_exit", what.clone());
+            return Ok(Some(End::ControllerFault(what)));
+        }
+        let t = k as f64 * self.period;
+        match self.clock.as_mut() {
+            Some(clock) => clock.wait_tick(k),
+            None => self.bus.inner_mut().set_tick_time(k * self.period_ns),
+        }
+        self.bus.pump();
+        self.leftovers()?;
+        let safe = self.watch.safe_since.is_some();
+        let estopped = self.watch.estop.is_some();
+        // Plant faults whose window opens or closes at this tick (they show in the
+        // outputs after this tick's step).
+        plant_faults::switch(
+            self.prepared.plant.as_mut(),
+            &self.schedule.plant,
+            &mut self.plant_on,
+            t,
+            self.period,
+            &mut self.counters,
+        )?;
+        // 1. The plant's frames for tick k.
+        let (sync_sent, refs) = self.publish(t, safe, estopped)?;
+        // What the faults did to this tick's frames, before what the controller makes of it.
+        self.take_bus_events();
+        // 2. The controller's answer (not waited for in the safe state or E-stop).
+        let (answer, latency) = self.answer(t, safe || estopped, sync_sent)?;
+        self.take_bus_events();
+        if let Some(end) = self.watchdog(t, safe, answer) {
+            return Ok(Some(end));
+        }
+        // 3. The command that drives this step.
+        self.apply(t, &refs, latency)?;
+        self.k += 1;
+        if let Some(p) = self.progress {
+            p(self.k, self.ticks);
+        }
+        Ok(None)
+    }
+
+    /// What came after the last tick's window belongs to it: a late Valve_Cmd (held as
+    /// the latest command), heartbeats, E-stop requests from a third node. In lockstep
+    /// too, so an E-stop sent between two ticks shows in the very next `Plant_Status`,
+    /// and a stale command is not taken for this tick's answer. (A controller that keeps
+    /// the contract sends nothing after `Valve_Cmd`, so this reads nothing and lockstep
+    /// logs stay reproducible.)
+    fn leftovers(&mut self) -> Result<(), RunError> {
+        let seen = self.k.saturating_sub(1);
+        let prev = seen as f64 * self.period;
+        while let Some(rx) = self.bus.try_recv()? {
+            self.take_bus_events();
+            self.log(&rx)?;
+            if rx.own {
+                continue;
+            }
+            // Halted (safe state, E-stop), commands are not waited for: none is late.
+            let halted = self.watch.halted();
+            if let Some(cmd) =
+                self.counters
+                    .inbound(self.protocol, &rx, prev, seen, &mut self.watch)
+                && !halted
+            {
+                if let Some(clock) = self.clock.as_mut() {
+                    clock.late_command();
+                }
+                self.last_cmd = cmd;
+            }
+        }
+        Ok(())
+    }
+
+    /// Sends the plant's frames of tick `self.k` at time `t`: `Sync`, `Plant_Status` (its
+    /// mode from `safe` and `estopped`), each cylinder's `Motion` and `Pressure`, the
+    /// references. Returns when `Sync` left (where the controller's latency counts from)
+    /// and the references, by cylinder index.
+    fn publish(
+        &mut self,
+        t: f64,
+        safe: bool,
+        estopped: bool,
+    ) -> Result<(Instant, [ReferenceMsg; 3]), RunError> {
+        let active = |sensor| plant_faults::any_on(&self.schedule.plant, &self.plant_on, sensor);
+        let status = PlantStatusMsg {
+            mode: if estopped {
+                PlantMode::EStop
+            } else if safe {
+                PlantMode::SafeState
+            } else {
+                PlantMode::Running
+            },
+            faults: PlantFaults {
+                sensor: active(true),
+                valve: active(false),
+                ctrl_timeout: safe,
+                ctrl_crc: self.counters.bad.crc_errors > 0,
+                ..PlantFaults::default()
+            },
+            safe_state: safe || estopped,
+            estop: estopped,
+        };
+        let (bus, counters, enc) = (&mut self.bus, &mut self.counters, &mut self.enc);
+        let sync_sent = Instant::now();
+        let sync = enc.encode(&BenchMessage::Sync(SyncMsg {
+            tick: self.k as u32,
+            period: self.period,
+        }))?;
+        send(bus, &sync.frame, counters)?;
+        let status = enc.encode(&BenchMessage::PlantStatus(status))?;
+        send(bus, &status.frame, counters)?;
+        let out = self.prepared.plant.outputs();
+        let get = |i: Option<usize>| i.map_or(0.0, |i| out[i]);
+        let mut refs = [ReferenceMsg::default(); 3];
+        for c in &self.prepared.cylinders {
+            let motion = MotionMsg {
+                position: out[c.position],
+                velocity: get(c.velocity),
+                force: get(c.load_force),
+            };
+            let pressure = PressureMsg {
+                cap: get(c.pressure_cap),
+                rod: get(c.pressure_rod),
+                spool: get(c.spool),
+            };
+            // A NaN reading (sensor dropout) has no encoding: that sensor frame is not sent.
+            for (valid, msg) in [
+                (
+                    [motion.position, motion.velocity, motion.force]
+                        .iter()
+                        .all(|v| !v.is_nan()),
+                    BenchMessage::Motion(c.cylinder, motion),
+                ),
+                (
+                    [pressure.cap, pressure.rod, pressure.spool]
+                        .iter()
+                        .all(|v| !v.is_nan()),
+                    BenchMessage::Pressure(c.cylinder, pressure),
+                ),
+            ] {
+                if valid {
+                    let f = enc.encode(&msg)?;
+                    send(bus, &f.frame, counters)?;
+                } else {
+                    counters.sensor_withheld += 1;
+                    counters.event(
+                        t,
+                        "sensor_invalid",
+                        format!(
+                            "{} not sent: a reading is NaN (sensor dropout)",
+                            msg.kind().dbc_name()
+                        ),
+                    );
+                }
+            }
+            refs[c.cylinder.index()] = c.reference.sample(t);
+        }
+        match self.profile {
+            BusProfile::BucketOnly => {
+                for f in enc.encode_reference(Cylinder::Bucket, &refs[0])? {
+                    send(bus, &f.frame, counters)?;
+                }
+            }
+            BusProfile::ThreeCylinders => {
+                let f = enc.encode(&BenchMessage::RefAll(refs))?;
+                send(bus, &f.frame, counters)?;
+            }
+        }
+        Ok((sync_sent, refs))
+    }
+
+    /// Waits for the controller's `Valve_Cmd` for tick `self.k` (time `t`): in lockstep up
+    /// to the response timeout after `sync_sent`, in real time up to the next tick's
+    /// deadline, not at all when `halted` (what is there is still read). Returns the
+    /// command, if one came, and its latency, µs (not when halted).
+    fn answer(
+        &mut self,
+        t: f64,
+        halted: bool,
+        sync_sent: Instant,
+    ) -> Result<(Option<ValveCmdMsg>, Option<f64>), RunError> {
+        let k = self.k;
+        let deadline = match &self.clock {
+            _ if halted => sync_sent,
+            Some(clock) => clock.deadline_instant(k + 1),
+            None => sync_sent + self.response,
+        };
+        // Real time: block until the spin window before the deadline, then poll up to it,
+        // so that a missing answer does not make the next tick wake late.
+        let spin_from = self
+            .clock
+            .as_ref()
+            .filter(|_| !halted)
+            .map(|clock| clock.spin_start(k + 1));
+        let mut answer = None;
+        let mut latency = None;
+        loop {
+            let wait = match spin_from {
+                Some(s) if Instant::now() < s => s,
+                _ => deadline,
+            };
+            let Some(rx) = self.bus.recv(Some(wait))? else {
+                if wait == deadline {
+                    break;
+                }
+                continue;
+            };
+            self.take_bus_events();
+            self.log(&rx)?;
+            if rx.own {
+                continue;
+            }
+            if let Some(cmd) = self
+                .counters
+                .inbound(self.protocol, &rx, t, k, &mut self.watch)
+            {
+                answer = Some(cmd);
+                if !halted {
+                    let us = sync_sent.elapsed().as_secs_f64() * 1e6;
+                    self.counters.latency_us.push(us);
+                    latency = Some(us);
+                    break;
+                }
+            }
+        }
+        Ok((answer, latency))
+    }
+
+    /// The supervision after the answer of tick `self.k` (time `t`; `safe`: the safe state
+    /// held at the top of the tick): an E-stop or a safe state held long enough ends the
+    /// run; otherwise the answer is taken or the miss counted, and too many misses in a
+    /// row or a silent heartbeat trip the safe state.
+    fn watchdog(&mut self, t: f64, safe: bool, answer: Option<ValveCmdMsg>) -> Option<End> {
+        let (k, period) = (self.k, self.period);
+        let limits = &self.prepared.scenario.file.controller;
+        if let Some(e) = &self.watch.estop {
+            // Latched (in this tick or before): held, then the run ends.
+            if (k - e.tick) as f64 * period >= SAFE_STATE_HOLD_S - 1e-12 {
+                let info = EStopInfo::of(&e.msg);
+                return Some(End::ControllerFault(format!(
+                    "E-stop: EStop_Req from {} ({}) at t = {:.3} s",
+                    info.source, info.reason, e.t_s
+                )));
+            }
+        } else if !safe {
+            let counters = &mut self.counters;
+            match answer {
+                Some(cmd) => {
+                    self.last_cmd = cmd;
+                    counters.consecutive_misses = 0;
+                }
+                None => {
+                    counters.deadline_misses += 1;
+                    counters.consecutive_misses += 1;
+                    counters.event(
+                        t,
+                        "deadline_miss",
+                        format!("no Valve_Cmd for tick {k} {}", self.miss_window),
+                    );
+                }
+            }
+            let silent = (k - self.watch.last_heartbeat_tick) as f64 * period;
+            let why = if counters.consecutive_misses >= limits.max_consecutive_misses {
+                Some(format!(
+                    "{} consecutive deadline misses",
+                    counters.consecutive_misses
+                ))
+            } else if silent > limits.heartbeat_timeout_s + 1e-12 {
+                Some(format!("no heartbeat for {silent:.3} s"))
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                counters.event(t, "safe_state", format!("watchdog: {why}; valves centred"));
+                self.watch.safe_since = Some(k);
+            }
+        } else if self
+            .watch
+            .safe_since
+            .is_some_and(|s| (k - s) as f64 * period >= SAFE_STATE_HOLD_S)
+        {
+            return Some(End::ControllerFault(
+                "safe state: the controller went silent".into(),
+            ));
+        }
+        None
+    }
+
+    /// Applies the command due at tick `self.k` (time `t`; centred valves when halted)
+    /// with the load disturbances, records the tick (`signals.csv` with the references
+    /// `refs`, `timing.csv` with the answer's `latency`, the events), and steps the plant
+    /// one period (timed in real time).
+    fn apply(
+        &mut self,
+        t: f64,
+        refs: &[ReferenceMsg; 3],
+        latency: Option<f64>,
+    ) -> Result<(), RunError> {
+        self.pipeline.push_back(self.last_cmd);
+        let mut applied = self.pipeline.pop_front().unwrap_or_default();
+        if self.watch.halted() {
+            applied = ValveCmdMsg::default();
+        }
+        self.inputs.iter_mut().for_each(|x| *x = 0.0);
+        let truth = self.prepared.plant.true_outputs();
+        for (i, c) in self.prepared.cylinders.iter().enumerate() {
+            let j = c.cylinder.index();
+            let u = if applied.enable[j] {
+                applied.volts[j]
+            } else {
+                0.0
+            };
+            let load = c.disturbance.as_ref().map_or(0.0, |d| d.force(t));
+            self.inputs[c.valve_command] = u;
+            if let Some(f) = c.external_force {
+                self.inputs[f] = load;
+            }
+            let tv = |i: Option<usize>| i.map_or(0.0, |i| truth[i]);
+            self.rows[i] = CylinderRow {
+                reference: refs[j].position,
+                position: truth[c.position],
+                velocity: tv(c.velocity),
+                pressure_cap: tv(c.pressure_cap),
+                pressure_rod: tv(c.pressure_rod),
+                command: u,
+                disturbance: load,
+                spool: tv(c.spool),
+            };
+            self.trackers[i].push_row(t, &self.rows[i]);
+        }
+        for (v, (i, _)) in self.output_values.iter_mut().zip(&self.outputs) {
+            *v = truth[*i];
+        }
+        self.rec
+            .signals(t, self.watch.halted(), &self.rows, &self.output_values)?;
+        self.rec.timing(TimingRow {
+            t_s: t,
+            latency_us: latency,
+            deadline_misses: self.counters.deadline_misses,
+        })?;
+        self.show_events();
+        let (plant, period, inputs) = (&mut self.prepared.plant, self.period, &self.inputs);
+        match self.clock.as_mut() {
+            Some(clock) => clock.time_step(self.k, || plant.step(period, inputs))?,
+            None => plant.step(period, inputs)?,
+        }
+        Ok(())
+    }
+
+    /// Logs a frame received in the tick loop (the candump log, the per-id periods).
+    pub(super) fn log(&mut self, rx: &Received) -> Result<(), RunError> {
+        self.rec.frame(rx)?;
+        self.periods.observe(rx);
+        Ok(())
+    }
+
+    /// Moves the bus faults' events into the report's.
+    pub(super) fn take_bus_events(&mut self) {
+        self.counters
+            .take_bus_events(&mut self.bus, &self.schedule.bus_index);
+    }
+
+    /// Shows the observer the events recorded since the last call.
+    pub(super) fn show_events(&mut self) {
+        for e in &self.counters.events[self.events_shown..] {
+            self.rec.event(e);
+        }
+        self.events_shown = self.counters.events.len();
+    }
+}
+
+/// Sends one of the harness's frames through the bus faults. A refusal because the
+/// harness's side is bus-off (an injected `bus_off`) is counted, not fatal.
+pub(super) fn send<B: CanBus>(
+    bus: &mut FaultyBus<B>,
+    frame: &CanAnyFrame,
+    counters: &mut Counters,
+) -> Result<(), RunError> {
+    match bus.send(frame) {
+        Ok(()) => Ok(()),
+        Err(BusError::BusOff { .. }) => {
+            counters.send_errors += 1;
+            Ok(())
+        }
+        Err(e) => Err(e.into()),
+    }
+}
