@@ -60,7 +60,7 @@ enum Command {
     /// print them beside the paper's.
     #[command(after_help = EXIT_CODES)]
     Identify(identify::Args),
-    /// Tune a controller's gains by the paper's PSO, one lockstep run per particle.
+    /// Tune a controller's gains by the paper's PSO, one lockstep run per particle and scenario.
     #[command(after_help = EXIT_CODES)]
     Tune(tune::Args),
     /// Reproduce the paper's comparison: PID, PSO-SMBC, PSO-NNDO-SMBC on its four cases.

@@ -1,6 +1,7 @@
-//! `hil tune SCENARIO --gains START.toml`: PSO over a controller's gains, one lockstep
-//! run per particle (the work is in `harness::tune`).
+//! `hil tune SCENARIO [SCENARIO ...] --gains START.toml`: PSO over a controller's gains,
+//! one lockstep run per particle and scenario (the work is in `harness::tune`).
 
+use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use harness::scenario::{Overrides, Scenario};
@@ -12,8 +13,10 @@ use super::{Classify, CliResult, Exit, Failure};
 /// `hil tune` arguments.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The scenario each particle is run on (TOML; see docs/scenario.md).
-    pub scenario: PathBuf,
+    /// The scenarios each particle is run on (TOML; see docs/scenario.md): one or more,
+    /// all running the same controller.
+    #[arg(required = true, value_name = "SCENARIO")]
+    pub scenarios: Vec<PathBuf>,
     /// Algorithm of the gains file: pid, smbc or nndo-smbc (default: the file's
     /// `algorithm` key; a file without one is a generic controller's table).
     #[arg(long, value_name = "NAME")]
@@ -25,6 +28,16 @@ pub struct Args {
     /// kp,ki,kd for pid).
     #[arg(long, value_delimiter = ',', value_name = "NAMES")]
     pub params: Vec<String>,
+    /// Weight W of the valve command's total variation in the fitness (finite, >= 0).
+    /// With 0 and one scenario the fitness is the paper's ITAE; otherwise it is
+    /// J = sum over scenarios of ITAE/ITAE(start) + W TV/TV(start).
+    #[arg(
+        long,
+        value_name = "W",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    pub tv_weight: f64,
     /// Swarm size.
     #[arg(long, default_value_t = 6)]
     pub particles: usize,
@@ -37,10 +50,10 @@ pub struct Args {
     /// PSO seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Parallel evaluations (default: all cores).
+    /// Parallel runs (default: all cores).
     #[arg(short = 'j', long, value_name = "N")]
     pub jobs: Option<usize>,
-    /// Output directory (default runs/tune-<scenario>-<UTC timestamp>).
+    /// Output directory (default runs/tune-NAME[+NAME...]-TIMESTAMP: the scenarios' names, UTC).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Controller command line instead of the scenario's (split on spaces; `{bus}`,
@@ -118,16 +131,53 @@ fn classify(e: TuneError) -> Failure {
     }
 }
 
+/// The per-scenario ITAE and TV of the start gains and the best, one line per scenario.
+fn case_table(start: &tune::Evaluation, best: &tune::Evaluation) -> String {
+    let num = |x: Option<f64>, f: fn(f64) -> String| x.map_or_else(|| "-".to_string(), f);
+    let width = start
+        .cases
+        .iter()
+        .map(|c| c.scenario.len())
+        .chain([8])
+        .max()
+        .unwrap_or(8);
+    let mut s = format!(
+        "  {:width$}  {:>28}  {:>24}\n",
+        "scenario", "ITAE start -> best (m s^2)", "TV start -> best (V)"
+    );
+    for (a, b) in start.cases.iter().zip(&best.cases) {
+        let itae = |x| num(x, |v| format!("{v:.4e}"));
+        let tv = |x| num(x, |v| format!("{v:.1}"));
+        let _ = writeln!(
+            s,
+            "  {:width$}  {:>28}  {:>24}",
+            a.scenario,
+            format!("{} -> {}", itae(a.itae), itae(b.itae)),
+            format!("{} -> {}", tv(a.tv), tv(b.tv)),
+        );
+    }
+    s
+}
+
 /// Runs `hil tune`.
 pub fn run(a: Args) -> CliResult {
     let stop = Stop::install().internal()?;
-    let mut scenario = Scenario::load(&a.scenario).input()?;
-    scenario
-        .apply(&Overrides {
-            controller: a.controller.clone(),
-            duration: a.duration,
-            ..Overrides::default()
+    // Each scenario is checked alone here (its errors name its file);
+    // `TuneSpec::check` checks them against each other.
+    let overrides = Overrides {
+        controller: a.controller.clone(),
+        duration: a.duration,
+        ..Overrides::default()
+    };
+    let scenarios = a
+        .scenarios
+        .iter()
+        .map(|path| {
+            let mut s = Scenario::load(path)?;
+            s.apply(&overrides)?;
+            Ok(s)
         })
+        .collect::<Result<Vec<Scenario>, harness::scenario::ScenarioError>>()
         .input()?;
     let template = GainsTemplate::load(&a.gains, a.algo.as_deref())
         .map_err(|e| Failure::input(format!("--gains: {e}")))?;
@@ -158,14 +208,20 @@ pub fn run(a: Args) -> CliResult {
         Some(j) => j,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    let out = a.out.clone().unwrap_or_else(|| {
-        harness::runner::default_out_dir(&format!("tune-{}", scenario.file.name))
-    });
-    harness::scenario::check_out_dir(&out).input()?;
+    let joined = scenarios
+        .iter()
+        .map(|s| s.file.name.as_str())
+        .collect::<Vec<_>>()
+        .join("+");
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| harness::runner::default_out_dir(&format!("tune-{joined}")));
     let spec = TuneSpec {
-        scenario,
+        scenarios,
         template,
         params,
+        tv_weight: a.tv_weight,
         particles: a.particles,
         iterations: a.iterations,
         seed: a.seed,
@@ -173,24 +229,37 @@ pub fn run(a: Args) -> CliResult {
         out_dir: out.clone(),
         keep_runs: a.keep_runs,
     };
-    let total = a.particles * a.iterations;
+    spec.check().map_err(classify)?;
+    harness::scenario::check_out_dir(&out).input()?;
+    let n = spec.scenarios.len();
+    let total = a.particles * a.iterations * n;
     eprintln!(
-        "hil: tuning {} of {} on {}: {} particles x {} iterations = {} runs, {} in parallel, into {}",
+        "hil: tuning {} of {} on {joined}: {} particles x {} iterations{} = {} runs, {} in \
+         parallel, into {}",
         names.join(","),
         spec.template
             .algorithm()
             .map_or("the controller", |x| x.name()),
-        spec.scenario.file.name,
         a.particles,
         a.iterations,
+        if n > 1 {
+            format!(" x {n} scenarios")
+        } else {
+            String::new()
+        },
         total,
-        jobs.min(a.particles),
+        jobs.min(a.particles * n),
         out.display()
     );
+    let fitness_name = if tune::Objective::is_itae(n, a.tv_weight) {
+        "ITAE"
+    } else {
+        "J"
+    };
     let bar = progress_bar(total);
     let on_progress = |p: tune::Progress| {
         bar.set_position(p.done as u64);
-        bar.set_message(format!("best ITAE {:.4e}", p.best_fitness));
+        bar.set_message(format!("best {fitness_name} {:.4e}", p.best_fitness));
     };
     let outcome = tune::tune(&spec, Some(stop.flag()), Some(&on_progress));
     bar.finish_and_clear();
@@ -205,20 +274,25 @@ pub fn run(a: Args) -> CliResult {
             .join(", ")
     };
     let penalised: usize = outcome.history.iter().map(|h| h.penalised).sum();
+    let fitness = |f: f64| match outcome.objective {
+        tune::Objective::Itae => format!("ITAE {f:.6e} m s^2"),
+        tune::Objective::Normalised { .. } => format!("J {f:.6} (tv weight {})", a.tv_weight),
+    };
     println!(
-        "start: {}  ITAE {:.6e} m s^2",
+        "start: {}  {}",
         fmt(&outcome.start.values),
-        outcome.start.fitness
+        fitness(outcome.start.fitness)
     );
     println!(
-        "best:  {}  ITAE {:.6e} m s^2 ({:+.1} %)",
+        "best:  {}  {} ({:+.1} %)",
         fmt(&outcome.best_values),
-        outcome.best_fitness,
+        fitness(outcome.best_fitness),
         -100.0 * (outcome.start.fitness - outcome.best_fitness) / outcome.start.fitness
     );
+    print!("{}", case_table(&outcome.start, &outcome.best));
     println!(
         "{} runs in {:.1} s ({penalised} penalised); wrote {}, {}, {}, {}, {} in {}",
-        outcome.evaluations.len(),
+        outcome.evaluations.len() * n,
         outcome.wall_time_s,
         files::BEST_GAINS,
         files::CONVERGENCE_CSV,

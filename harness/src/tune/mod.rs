@@ -1,15 +1,39 @@
 //! `hil tune`: the paper's particle swarm optimisation of controller gains (Tao et al.
-//! 2025, section 6), each particle scored by a lockstep run of a scenario.
+//! 2025, section 6), each particle scored by lockstep runs of one or more scenarios.
 //!
 //! # Method
 //!
 //! The optimiser is [`controllers::Pso`] unchanged: the paper's inertia and acceleration
 //! schedules, a swarm of `particles` evaluated `iterations` times (the paper: 6 x 100 =
-//! 600 runs), each tuned parameter searched in its own range (the paper: 1..1000). A
-//! particle's fitness is the ITAE of its run, `integral of t |e(t)| dt` over the whole run
-//! with `e` the tracking error of every controlled cylinder in metres (summed over
-//! cylinders) and `t` from the run's start, computed by the trapezoidal rule from the
-//! run's `signals.csv` ([`itae_of_run`]) — the true rod position, as for every metric.
+//! 600 runs), each tuned parameter searched in its own range (the paper: 1..1000).
+//!
+//! # Fitness
+//!
+//! Every particle is run on every scenario. Two figures come out of each run:
+//!
+//! * `ITAE_s = integral of t |e(t)| dt` over the whole run, with `e` the tracking error of
+//!   every controlled cylinder in metres (summed over cylinders) and `t` from the run's
+//!   start, by the trapezoidal rule from the run's `signals.csv` ([`itae_of_run`]) — the
+//!   true rod position, as for every metric; m s^2;
+//! * `TV_s`, the total variation `sum |u_k - u_(k-1)|` of the valve command over the run,
+//!   summed over the controlled cylinders: the run report's `command_total_variation_v`,
+//!   the figure `hil paper` reports as `input_total_variation`; V.
+//!
+//! The fitness ([`Objective`]) of a particle is then
+//!
+//! * with one scenario and `tv_weight` `W = 0`: `ITAE_1`, m s^2 — exactly the paper's
+//!   method ([`Objective::Itae`]);
+//! * otherwise `J = sum over s of ( ITAE_s / ITAE_s(start) + W TV_s / TV_s(start) )`
+//!   ([`Objective::Normalised`]), each term divided by the start gains' own run on that
+//!   scenario (the start gains are run first on every scenario).
+//!
+//! Why normalised: the terms are dimensionless, so ITAE (m s^2) and TV (V) can be added,
+//! and every case weighs alike whatever its length and amplitude (the ITAE of a 10 s ramp
+//! and of a 3 s step differ by orders of magnitude; unnormalised, the longest case would
+//! decide alone). `W` then reads as "a relative change of TV counts W times a relative
+//! change of ITAE", and `J(start) = n (1 + W)` for `n` scenarios, so `J < n (1 + W)` is
+//! an improvement on the start. The start gains' runs must have a non-zero ITAE (and TV,
+//! if `W > 0`) on every scenario, or the tuning is refused ([`TuneError::Normalise`]).
 //!
 //! # Why each evaluation is a real run
 //!
@@ -34,15 +58,27 @@
 //! # Failed runs
 //!
 //! A run that does not complete (controller crash or exit, safe-state trip, a plant that
-//! cannot step) gets the finite penalty [`PENALTY`], far above the ITAE of any completed
-//! run (a 0.4 m stroke held as error for 10 s gives 20 m s^2). An unstable loop that keeps
-//! running is not penalised specially: its oscillation makes its ITAE large by itself.
+//! cannot step) gives its particle the finite penalty [`PENALTY`] as its whole fitness,
+//! whatever its other scenarios gave: far above the ITAE of any completed run (a 0.4 m
+//! stroke held as error for 10 s gives 20 m s^2) and above the normalised `J` of any
+//! particle less than about 10^5 times worse than the start. An unstable loop that keeps
+//! running is not penalised specially: its oscillation makes its ITAE (and TV) large by
+//! itself.
+//!
+//! # Several scenarios
+//!
+//! The gains template is shared, so every scenario must run the same controller: their
+//! controller commands, with the gains substituted and the program resolved, must be
+//! equal (`--controller` gives them one), and their names must differ (they key the
+//! outputs' columns and run directories). Each run has its own directory: `start/` and
+//! `evals/i<iteration>-p<particle>/` with one scenario (as before), a subdirectory per
+//! scenario name in them with several.
 //!
 //! # Parallelism
 //!
-//! The swarm of one iteration is evaluated by `jobs` threads, each calling
-//! [`crate::runner::run`]; iterations are sequential (PSO needs the whole swarm's fitness
-//! before it moves).
+//! The runs of one iteration (particles x scenarios) are shared among `jobs` threads,
+//! each calling [`crate::runner::run`]; iterations are sequential (PSO needs the whole
+//! swarm's fitness before it moves).
 
 pub mod command;
 
@@ -62,7 +98,8 @@ use crate::scenario::{Scenario, ScenarioError};
 
 pub use command::{CommandError, Substitution, substitute};
 
-/// Fitness of a run that did not complete, m s^2 (see the module docs).
+/// Fitness of a particle with a run that did not complete (m s^2 for the ITAE, the
+/// same number for the dimensionless `J`; see the module docs).
 pub const PENALTY: f64 = 1.0e6;
 
 /// Why a tuning cannot start or had to stop.
@@ -95,9 +132,57 @@ pub enum TuneError {
     /// The scenario cannot be prepared.
     #[error(transparent)]
     Scenario(#[from] ScenarioError),
-    /// The controller command does not take the gains.
-    #[error(transparent)]
-    Command(#[from] CommandError),
+    /// A scenario's controller command does not take the gains.
+    #[error("{file}: {source}")]
+    Command {
+        /// The scenario file.
+        file: String,
+        /// What is wrong with its command.
+        #[source]
+        source: CommandError,
+    },
+    /// Two scenarios run different controllers (the gains template is shared).
+    #[error(
+        "{file}: its controller command `{command}` is not the `{first_command}` of {first_file}: \
+         every scenario must run the same controller, since the gains are shared (give them \
+         the same [controller] command, or one with --controller)"
+    )]
+    CommandMismatch {
+        /// The scenario file that differs.
+        file: String,
+        /// Its command, gains substituted, program resolved.
+        command: String,
+        /// The first scenario's file.
+        first_file: String,
+        /// The first scenario's command.
+        first_command: String,
+    },
+    /// Two scenarios have the same name.
+    #[error(
+        "{file}: scenario name `{name}` is also that of {first_file}: give each case once \
+         (the names key the outputs' columns and run directories)"
+    )]
+    DuplicateScenario {
+        /// The later file.
+        file: String,
+        /// The shared name.
+        name: String,
+        /// The earlier file.
+        first_file: String,
+    },
+    /// The start gains' run gives a zero to normalise by.
+    #[error(
+        "{file}: the start gains' {what} on this scenario is {value}, so the fitness cannot be \
+         normalised by it (start from gains that leave some tracking error and move the valve)"
+    )]
+    Normalise {
+        /// The scenario file.
+        file: String,
+        /// `ITAE` or `valve command total variation`.
+        what: &'static str,
+        /// The value.
+        value: f64,
+    },
     /// The start gains' run did not complete: almost always a configuration error.
     #[error("the run with the start gains did not complete ({reason}); see {}", dir.display())]
     StartFailed {
@@ -284,38 +369,58 @@ pub fn parse_range(text: &str) -> Result<(f64, f64), String> {
 /// Everything a tuning needs.
 #[derive(Debug, Clone)]
 pub struct TuneSpec {
-    /// The scenario (loaded, overrides applied).
-    pub scenario: Scenario,
+    /// The scenarios every particle is run on (loaded, overrides applied; at least one;
+    /// checked against each other by [`tune`]).
+    pub scenarios: Vec<Scenario>,
     /// The start gains.
     pub template: GainsTemplate,
     /// The tuned parameters (checked against the template by [`tune`]).
     pub params: Vec<ParamRange>,
+    /// Weight `W` of the valve command's total variation in the fitness: finite, `>= 0`
+    /// (0 with one scenario: the paper's ITAE; see the module docs).
+    pub tv_weight: f64,
     /// Swarm size (paper: 6).
     pub particles: usize,
     /// Iterations `K_max` (paper: 100).
     pub iterations: usize,
     /// PSO seed.
     pub seed: u64,
-    /// Parallel evaluations.
+    /// Parallel runs.
     pub jobs: usize,
     /// Output directory; evaluations run in `<out>/evals/` (removed unless `keep_runs`),
-    /// the start gains' run in `<out>/start/`.
+    /// the start gains' runs in `<out>/start/`.
     pub out_dir: PathBuf,
     /// Keep every evaluation's run directory.
     pub keep_runs: bool,
 }
 
-/// How an evaluation ended.
+/// How a run, or an evaluation, ended.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(rename_all = "snake_case", tag = "status", content = "reason")]
 pub enum EvalStatus {
-    /// The run completed; its fitness is its ITAE.
+    /// Completed; the fitness is the objective's.
     Completed,
-    /// The run did not complete; its fitness is [`PENALTY`].
+    /// Did not complete; the fitness is [`PENALTY`].
     Penalised(String),
 }
 
-/// One scored run.
+/// One scenario's run of an evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CaseResult {
+    /// The scenario's name.
+    pub scenario: String,
+    /// ITAE of the run, m s^2 (`None`: the run did not complete).
+    pub itae: Option<f64>,
+    /// Total variation of the valve command over the run, V, summed over the controlled
+    /// cylinders (`None`: the run did not complete).
+    pub tv: Option<f64>,
+    /// How the run ended.
+    pub status: EvalStatus,
+    /// Deadline misses in the run (non-zero: timing-dependent, not reproducible).
+    pub deadline_misses: u64,
+}
+
+/// One scored particle (or the start gains): its runs on every scenario.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Evaluation {
     /// PSO iteration (0-based); `None` for the start gains.
@@ -324,12 +429,147 @@ pub struct Evaluation {
     pub particle: usize,
     /// The tuned parameters' values.
     pub values: Vec<f64>,
-    /// Fitness: ITAE, m s^2, or the penalty.
+    /// Fitness: the [`Objective`]'s (ITAE in m s^2, or the normalised `J`), or the penalty.
     pub fitness: f64,
-    /// How the run ended.
+    /// Completed if every run did; else the first run that did not (with several
+    /// scenarios its reason names the scenario).
     pub status: EvalStatus,
-    /// Deadline misses in the run (non-zero: timing-dependent, not reproducible).
+    /// Deadline misses over its runs.
     pub deadline_misses: u64,
+    /// Per scenario, in the order given.
+    pub cases: Vec<CaseResult>,
+}
+
+impl Evaluation {
+    /// Scores a particle's runs (one per scenario, in order) by `objective`.
+    pub fn new(
+        iteration: Option<usize>,
+        particle: usize,
+        values: Vec<f64>,
+        cases: Vec<CaseResult>,
+        objective: &Objective,
+    ) -> Self {
+        let several = cases.len() > 1;
+        let status = cases
+            .iter()
+            .find_map(|c| match &c.status {
+                EvalStatus::Completed => None,
+                EvalStatus::Penalised(r) if several => {
+                    Some(EvalStatus::Penalised(format!("`{}`: {r}", c.scenario)))
+                }
+                p => Some(p.clone()),
+            })
+            .unwrap_or(EvalStatus::Completed);
+        Evaluation {
+            iteration,
+            particle,
+            values,
+            fitness: objective.fitness(&cases),
+            status,
+            deadline_misses: cases.iter().map(|c| c.deadline_misses).sum(),
+            cases,
+        }
+    }
+}
+
+/// How a particle's runs make its fitness (the formulas and why: the module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Objective {
+    /// One scenario, no TV term: the run's ITAE, m s^2 (the paper's method).
+    Itae,
+    /// `J = sum over s of ITAE_s / ITAE_s(start) + W TV_s / TV_s(start)`, dimensionless.
+    Normalised {
+        /// `W`.
+        tv_weight: f64,
+        /// Per scenario, the start gains' ITAE (m s^2) and TV (V; unused when `W = 0`).
+        start: Vec<(f64, f64)>,
+    },
+}
+
+impl Objective {
+    /// The objective of a tuning on `scenarios` with weight `tv_weight`, normalised by the
+    /// start gains' runs `start` (completed, in scenario order). A zero (or missing)
+    /// figure to divide by is refused, naming the scenario's file.
+    pub fn from_start(
+        scenarios: &[Scenario],
+        tv_weight: f64,
+        start: &[CaseResult],
+    ) -> Result<Self, TuneError> {
+        if Self::is_itae(scenarios.len(), tv_weight) {
+            return Ok(Self::Itae);
+        }
+        let usable = |x: Option<f64>| x.filter(|v| v.is_finite() && *v > 0.0);
+        let mut norm = Vec::with_capacity(start.len());
+        for (s, c) in scenarios.iter().zip(start) {
+            let file = || s.path.display().to_string();
+            let itae = usable(c.itae).ok_or_else(|| TuneError::Normalise {
+                file: file(),
+                what: "ITAE",
+                value: c.itae.unwrap_or(f64::NAN),
+            })?;
+            let tv = match usable(c.tv) {
+                Some(v) => v,
+                None if tv_weight == 0.0 => f64::NAN,
+                None => {
+                    return Err(TuneError::Normalise {
+                        file: file(),
+                        what: "valve command total variation",
+                        value: c.tv.unwrap_or(f64::NAN),
+                    });
+                }
+            };
+            norm.push((itae, tv));
+        }
+        Ok(Self::Normalised {
+            tv_weight,
+            start: norm,
+        })
+    }
+
+    /// Whether a tuning on `scenarios` scenarios with weight `tv_weight` scores by the
+    /// plain ITAE (one scenario, `W = 0`: the paper's method).
+    pub fn is_itae(scenarios: usize, tv_weight: f64) -> bool {
+        scenarios == 1 && tv_weight == 0.0
+    }
+
+    /// The fitness of a particle's runs, in scenario order: [`PENALTY`] if any did not
+    /// complete.
+    pub fn fitness(&self, cases: &[CaseResult]) -> f64 {
+        if cases.iter().any(|c| c.status != EvalStatus::Completed) {
+            return PENALTY;
+        }
+        match self {
+            Self::Itae => cases.first().and_then(|c| c.itae).unwrap_or(PENALTY),
+            Self::Normalised { tv_weight, start } => {
+                let mut j = 0.0;
+                for (c, (itae0, tv0)) in cases.iter().zip(start) {
+                    let Some(itae) = c.itae else { return PENALTY };
+                    j += itae / itae0;
+                    if *tv_weight > 0.0 {
+                        let Some(tv) = c.tv else { return PENALTY };
+                        j += tv_weight * tv / tv0;
+                    }
+                }
+                j
+            }
+        }
+    }
+
+    /// What the fitness is, for `tune.json`: `itae` or `normalised`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Itae => "itae",
+            Self::Normalised { .. } => "normalised",
+        }
+    }
+
+    /// The fitness's name and unit, for plots and the terminal.
+    pub fn label(&self) -> &'static str {
+        match self {
+            Self::Itae => "ITAE (m s^2)",
+            Self::Normalised { .. } => "J (normalised)",
+        }
+    }
 }
 
 /// The swarm after one iteration.
@@ -351,14 +591,14 @@ pub struct IterationStats {
     pub best_values: Vec<f64>,
 }
 
-/// Progress after each evaluation.
+/// Progress after each run.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Progress {
-    /// Evaluations done (start run excluded).
+    /// Runs done (the start gains' excluded).
     pub done: usize,
-    /// Evaluations in all.
+    /// Runs in all: particles x iterations x scenarios.
     pub total: usize,
-    /// Best fitness so far among the done ones.
+    /// Best fitness so far among the particles whose runs are all done.
     pub best_fitness: f64,
 }
 
@@ -367,12 +607,16 @@ pub struct Progress {
 pub struct TuneOutcome {
     /// The tuned parameters.
     pub params: Vec<ParamRange>,
-    /// The start gains' run.
+    /// How the fitness was computed.
+    pub objective: Objective,
+    /// The start gains' runs.
     pub start: Evaluation,
     /// Best parameters found.
     pub best_values: Vec<f64>,
     /// Their fitness.
     pub best_fitness: f64,
+    /// The evaluation that found them (its per-scenario figures).
+    pub best: Evaluation,
     /// The best gains, ready to write.
     pub best_gains: GainsTemplate,
     /// Per iteration.
@@ -428,39 +672,94 @@ pub fn itae_of_run(run_dir: &Path, cylinders: &[String]) -> Result<Option<f64>, 
     Ok(Some(sum))
 }
 
+/// One scenario as the evaluator runs it.
+struct Case {
+    scenario: Scenario,
+    /// The controlled cylinders (the scenario's references).
+    cylinders: Vec<String>,
+}
+
 struct Evaluator<'a> {
     spec: &'a TuneSpec,
     names: Vec<String>,
-    cylinders: Vec<String>,
+    cases: Vec<Case>,
     stop: Option<&'a AtomicBool>,
 }
 
 impl Evaluator<'_> {
-    /// Runs one evaluation in `dir`. Errors are the configuration's (the same for every
-    /// particle) and stop the tuning; a run that ends badly is a penalised evaluation.
-    fn run(
-        &self,
-        dir: &Path,
-        iteration: Option<usize>,
-        particle: usize,
-        values: &[f64],
-    ) -> Result<Evaluation, TuneError> {
+    /// Where scenario `k`'s run of an evaluation in `base` goes: `base` itself with one
+    /// scenario (the layout of single-scenario tunings), `base/<name>` with several.
+    fn case_dir(&self, base: &Path, k: usize) -> PathBuf {
+        if self.cases.len() == 1 {
+            base.to_path_buf()
+        } else {
+            base.join(&self.cases[k].scenario.file.name)
+        }
+    }
+
+    /// Scenario `k`'s controller command with the gains (file `gains`, `values`)
+    /// substituted; an error names the scenario's file.
+    fn command(&self, k: usize, gains: &Path, values: &[f64]) -> Result<Vec<String>, TuneError> {
+        let scenario = &self.cases[k].scenario;
+        let named: Vec<(String, f64)> = self.names.iter().cloned().zip(values.to_vec()).collect();
+        substitute(
+            &scenario.file.controller.command,
+            &Substitution {
+                algorithm: self.spec.template.algorithm().map(Algorithm::name),
+                gains: Some(gains),
+                values: &named,
+            },
+        )
+        .map_err(|source| TuneError::Command {
+            file: scenario.path.display().to_string(),
+            source,
+        })
+    }
+
+    /// Checks that every scenario takes the gains and runs the same controller: the
+    /// commands with the start `values` substituted (and a marker for the gains file) and
+    /// the program resolved as the runner resolves it must be equal.
+    fn check_commands(&self, values: &[f64]) -> Result<(), TuneError> {
+        let marker = Path::new("{gains}");
+        let resolved = |k: usize| -> Result<String, TuneError> {
+            let mut argv = self.command(k, marker, values)?;
+            let s = &self.cases[k].scenario;
+            let cwd = s.file.controller.cwd.as_ref().map(|c| s.dir().join(c));
+            if let Some(p) = argv
+                .first()
+                .and_then(|p| crate::scenario::resolve_program(p, cwd.as_deref()))
+            {
+                argv[0] = p.display().to_string();
+            }
+            Ok(argv.join(" "))
+        };
+        let first = resolved(0)?;
+        for k in 1..self.cases.len() {
+            let command = resolved(k)?;
+            if command != first {
+                return Err(TuneError::CommandMismatch {
+                    file: self.cases[k].scenario.path.display().to_string(),
+                    command,
+                    first_file: self.cases[0].scenario.path.display().to_string(),
+                    first_command: first,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Runs scenario `k` with `values` in `dir`. Errors are the configuration's (the same
+    /// for every particle) and stop the tuning; a run that ends badly is a penalised case.
+    fn run_case(&self, dir: &Path, k: usize, values: &[f64]) -> Result<CaseResult, TuneError> {
         let spec = self.spec;
+        let case = &self.cases[k];
         std::fs::create_dir_all(dir).map_err(io_err(dir))?;
         let gains = spec.template.with(&self.names, values)?;
         let gains_path = dir.join("gains.toml");
         std::fs::write(&gains_path, gains.to_toml_string()).map_err(io_err(&gains_path))?;
         let gains_path = std::path::absolute(&gains_path).map_err(io_err(&gains_path))?;
-        let named: Vec<(String, f64)> = self.names.iter().cloned().zip(values.to_vec()).collect();
-        let mut scenario = spec.scenario.clone();
-        scenario.file.controller.command = substitute(
-            &scenario.file.controller.command,
-            &Substitution {
-                algorithm: spec.template.algorithm().map(Algorithm::name),
-                gains: Some(&gains_path),
-                values: &named,
-            },
-        )?;
+        let mut scenario = case.scenario.clone();
+        scenario.file.controller.command = self.command(k, &gains_path, values)?;
         let run_dir = dir.join("run");
         let prepared = scenario.prepare(&Registry::with_builtins(), &run_dir, false)?;
         let result = runner::run(
@@ -471,9 +770,21 @@ impl Evaluator<'_> {
             },
         );
         let mut deadline_misses = 0;
+        let mut tv = None;
         let status = match result {
             Ok(report) => {
                 deadline_misses = report.can.deadline_misses;
+                // The run report's total variation, as `hil paper` reports it.
+                tv = case
+                    .cylinders
+                    .iter()
+                    .map(|c| {
+                        report
+                            .cylinders
+                            .get(c)
+                            .map(|r| r.metrics.command_total_variation_v)
+                    })
+                    .sum::<Option<f64>>();
                 match report.verdict {
                     Verdict::Aborted => return Err(TuneError::Aborted),
                     Verdict::ControllerFault => EvalStatus::Penalised(report.reason.clone()),
@@ -482,37 +793,106 @@ impl Evaluator<'_> {
             }
             Err(e) => EvalStatus::Penalised(e.to_string()),
         };
-        let (fitness, status) = match status {
-            EvalStatus::Completed => match itae_of_run(&run_dir, &self.cylinders)? {
-                Some(v) if v.is_finite() => (v, EvalStatus::Completed),
-                _ => (
-                    PENALTY,
-                    EvalStatus::Penalised("non-finite tracking error".into()),
-                ),
+        let mut itae = None;
+        let status = match status {
+            EvalStatus::Completed => match itae_of_run(&run_dir, &case.cylinders)? {
+                Some(v) if v.is_finite() => {
+                    itae = Some(v);
+                    match tv {
+                        Some(t) if t.is_finite() => EvalStatus::Completed,
+                        // Only a TV term in the fitness needs it.
+                        _ if spec.tv_weight == 0.0 => EvalStatus::Completed,
+                        _ => {
+                            EvalStatus::Penalised("no finite valve command total variation".into())
+                        }
+                    }
+                }
+                _ => EvalStatus::Penalised("non-finite tracking error".into()),
             },
-            p => (PENALTY, p),
+            p => p,
         };
-        Ok(Evaluation {
-            iteration,
-            particle,
-            values: values.to_vec(),
-            fitness,
+        if status != EvalStatus::Completed {
+            itae = None;
+            tv = None;
+        }
+        Ok(CaseResult {
+            scenario: case.scenario.file.name.clone(),
+            itae,
+            tv,
             status,
             deadline_misses,
         })
     }
 }
 
-/// Runs the tuning: checks the parameters against the template, scores the start gains
-/// (which must complete), runs the PSO, and returns the outcome (nothing is written but
-/// the runs; see [`write_outputs`]). `progress` is called after each evaluation, from
-/// the worker threads.
-pub fn tune(
-    spec: &TuneSpec,
-    stop: Option<&AtomicBool>,
-    progress: Option<&(dyn Fn(Progress) + Sync)>,
-) -> Result<TuneOutcome, TuneError> {
-    let started = Instant::now();
+/// Runs `f(0)`, ..., `f(count - 1)` on up to `jobs` threads; the results in index order.
+fn in_parallel<T: Send>(jobs: usize, count: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    let next = AtomicUsize::new(0);
+    let slots: Vec<Mutex<Option<T>>> = (0..count).map(|_| Mutex::new(None)).collect();
+    std::thread::scope(|s| {
+        for _ in 0..jobs.clamp(1, count.max(1)) {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= count {
+                        break;
+                    }
+                    let r = f(i);
+                    *slots[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
+                }
+            });
+        }
+    });
+    slots
+        .into_iter()
+        .map(|s| {
+            s.into_inner()
+                .unwrap_or_else(|e| e.into_inner())
+                // A thread that panicked re-panics at the end of the scope above.
+                .expect("every index was run")
+        })
+        .collect()
+}
+
+impl TuneSpec {
+    /// Checks everything that can be checked without a run: the weight, the scenarios
+    /// against each other (names, controller commands), the parameters against the
+    /// template, the search box and the PSO configuration. [`tune`] does the same first.
+    pub fn check(&self) -> Result<(), TuneError> {
+        checked(self, None).map(|_| ())
+    }
+}
+
+/// [`TuneSpec::check`], giving what the tuning needs: the evaluator, the start values of
+/// the tuned parameters, the optimiser.
+fn checked<'a>(
+    spec: &'a TuneSpec,
+    stop: Option<&'a AtomicBool>,
+) -> Result<(Evaluator<'a>, Vec<f64>, Pso), TuneError> {
+    if spec.scenarios.is_empty() {
+        return Err(TuneError::Param {
+            flag: "SCENARIO",
+            message: "no scenario to tune on".into(),
+        });
+    }
+    if !(spec.tv_weight.is_finite() && spec.tv_weight >= 0.0) {
+        return Err(TuneError::Param {
+            flag: "--tv-weight",
+            message: format!("{}: must be a finite number >= 0", spec.tv_weight),
+        });
+    }
+    for (k, s) in spec.scenarios.iter().enumerate() {
+        if let Some(first) = spec.scenarios[..k]
+            .iter()
+            .find(|f| f.file.name == s.file.name)
+        {
+            return Err(TuneError::DuplicateScenario {
+                file: s.path.display().to_string(),
+                name: s.file.name.clone(),
+                first_file: first.path.display().to_string(),
+            });
+        }
+    }
     if spec.params.is_empty() {
         return Err(TuneError::Param {
             flag: "--params",
@@ -550,68 +930,104 @@ pub fn tune(
     let evaluator = Evaluator {
         spec,
         names: names.clone(),
-        cylinders: spec.scenario.file.reference.keys().cloned().collect(),
+        cases: spec
+            .scenarios
+            .iter()
+            .map(|s| Case {
+                scenario: s.clone(),
+                cylinders: s.file.reference.keys().cloned().collect(),
+            })
+            .collect(),
         stop,
     };
+    evaluator.check_commands(&start_values)?;
+    Ok((evaluator, start_values, pso))
+}
+
+/// Runs the tuning: checks it ([`TuneSpec::check`]), scores the start gains on every
+/// scenario (which must complete), runs the PSO, and returns the outcome (nothing is
+/// written but the runs; see [`write_outputs`]). `progress` is called after each run,
+/// from the worker threads.
+pub fn tune(
+    spec: &TuneSpec,
+    stop: Option<&AtomicBool>,
+    progress: Option<&(dyn Fn(Progress) + Sync)>,
+) -> Result<TuneOutcome, TuneError> {
+    let started = Instant::now();
+    let (evaluator, start_values, pso) = checked(spec, stop)?;
+    let names = evaluator.names.clone();
+    let n = evaluator.cases.len();
+    let jobs = spec.jobs.max(1);
 
     let start_dir = spec.out_dir.join("start");
-    let start = evaluator.run(&start_dir, None, 0, &start_values)?;
-    if let EvalStatus::Penalised(reason) = &start.status {
-        return Err(TuneError::StartFailed {
-            reason: reason.clone(),
-            dir: start_dir.join("run"),
-        });
+    let start_cases = in_parallel(jobs.min(n), n, |k| {
+        evaluator.run_case(&evaluator.case_dir(&start_dir, k), k, &start_values)
+    })
+    .into_iter()
+    .collect::<Result<Vec<CaseResult>, TuneError>>()?;
+    for (k, c) in start_cases.iter().enumerate() {
+        if let EvalStatus::Penalised(reason) = &c.status {
+            return Err(TuneError::StartFailed {
+                reason: reason.clone(),
+                dir: evaluator.case_dir(&start_dir, k).join("run"),
+            });
+        }
     }
+    let objective = Objective::from_start(&spec.scenarios, spec.tv_weight, &start_cases)?;
+    let start = Evaluation::new(None, 0, start_values.clone(), start_cases, &objective);
 
     let evals_dir = spec.out_dir.join("evals");
-    let total = spec.particles * spec.iterations;
-    let jobs = spec.jobs.max(1).min(spec.particles);
+    let total = spec.particles * spec.iterations * n;
     let done = AtomicUsize::new(0);
     let best_so_far = Mutex::new(f64::INFINITY);
-    let mut evaluations: Vec<Evaluation> = Vec::with_capacity(total);
+    let mut evaluations: Vec<Evaluation> = Vec::with_capacity(spec.particles * spec.iterations);
     let mut history: Vec<IterationStats> = Vec::with_capacity(spec.iterations);
     let mut failure: Option<TuneError> = None;
-    let mut gbest: (f64, Vec<f64>) = (f64::INFINITY, start_values.clone());
+    // The best so far: fitness, values, index in `evaluations`.
+    let mut gbest: (f64, Vec<f64>, Option<usize>) = (f64::INFINITY, start_values.clone(), None);
     let result = pso.minimize(|swarm| {
         let iteration = history.len();
         if failure.is_some() {
             return vec![f64::INFINITY; swarm.len()];
         }
-        let next = AtomicUsize::new(0);
-        let slots: Vec<Mutex<Option<Result<Evaluation, TuneError>>>> =
-            swarm.iter().map(|_| Mutex::new(None)).collect();
-        std::thread::scope(|s| {
-            for _ in 0..jobs {
-                s.spawn(|| {
-                    loop {
-                        let i = next.fetch_add(1, Ordering::Relaxed);
-                        if i >= swarm.len() {
-                            break;
-                        }
-                        let dir = evals_dir.join(format!("i{iteration:03}-p{i:02}"));
-                        let r = evaluator.run(&dir, Some(iteration), i, &swarm[i]);
-                        if !spec.keep_runs {
-                            let _ = std::fs::remove_dir_all(&dir);
-                        }
-                        let fitness = r.as_ref().map(|e| e.fitness).unwrap_or(f64::INFINITY);
-                        *slots[i].lock().expect("slot lock") = Some(r);
-                        let n = done.fetch_add(1, Ordering::Relaxed) + 1;
-                        let best = {
-                            let mut b = best_so_far.lock().expect("best lock");
-                            *b = b.min(fitness);
-                            *b
-                        };
-                        if let Some(p) = progress {
-                            p(Progress {
-                                done: n,
-                                total,
-                                best_fitness: best,
-                            });
-                        }
-                    }
+        // Each particle's finished runs, to report its fitness as soon as it has all.
+        let partial: Vec<Mutex<Vec<Option<CaseResult>>>> =
+            swarm.iter().map(|_| Mutex::new(vec![None; n])).collect();
+        let runs = in_parallel(jobs, swarm.len() * n, |j| {
+            let (i, k) = (j / n, j % n);
+            let dir = evals_dir.join(format!("i{iteration:03}-p{i:02}"));
+            let case_dir = evaluator.case_dir(&dir, k);
+            let r = evaluator.run_case(&case_dir, k, &swarm[i]);
+            if !spec.keep_runs {
+                let _ = std::fs::remove_dir_all(&case_dir);
+                // Succeeds once the particle's last run is gone.
+                let _ = std::fs::remove_dir(&dir);
+            }
+            let mut fitness = None;
+            if let Ok(c) = &r {
+                let mut p = partial[i].lock().unwrap_or_else(|e| e.into_inner());
+                p[k] = Some(c.clone());
+                if p.iter().all(Option::is_some) {
+                    let cases: Vec<CaseResult> = p.iter().flatten().cloned().collect();
+                    fitness = Some(objective.fitness(&cases));
+                }
+            }
+            let n_done = done.fetch_add(1, Ordering::Relaxed) + 1;
+            let best = {
+                let mut b = best_so_far.lock().unwrap_or_else(|e| e.into_inner());
+                *b = b.min(fitness.unwrap_or(f64::INFINITY));
+                *b
+            };
+            if let Some(p) = progress {
+                p(Progress {
+                    done: n_done,
+                    total,
+                    best_fitness: best,
                 });
             }
+            r
         });
+        let mut runs = runs.into_iter();
         let mut fitness = Vec::with_capacity(swarm.len());
         let mut stats = IterationStats {
             iteration,
@@ -622,9 +1038,11 @@ pub fn tune(
             deadline_misses: 0,
             best_values: Vec::new(),
         };
-        for slot in slots {
-            match slot.into_inner().expect("slot lock") {
-                Some(Ok(e)) => {
+        for (i, values) in swarm.iter().enumerate() {
+            let particle: Vec<_> = runs.by_ref().take(n).collect();
+            match particle.into_iter().collect::<Result<Vec<CaseResult>, _>>() {
+                Ok(cases) => {
+                    let e = Evaluation::new(Some(iteration), i, values.clone(), cases, &objective);
                     fitness.push(e.fitness);
                     stats.mean_fitness += e.fitness / swarm.len() as f64;
                     stats.iteration_best_fitness = stats.iteration_best_fitness.min(e.fitness);
@@ -632,15 +1050,14 @@ pub fn tune(
                     stats.deadline_misses += e.deadline_misses;
                     // The swarm's gbest rule: strictly better, in particle order.
                     if e.fitness < gbest.0 {
-                        gbest = (e.fitness, e.values.clone());
+                        gbest = (e.fitness, e.values.clone(), Some(evaluations.len()));
                     }
                     evaluations.push(e);
                 }
-                Some(Err(e)) => {
+                Err(e) => {
                     failure.get_or_insert(e);
                     fitness.push(f64::INFINITY);
                 }
-                None => fitness.push(f64::INFINITY),
             }
         }
         stats.best_fitness = gbest.0;
@@ -651,12 +1068,17 @@ pub fn tune(
     if let Some(e) = failure {
         return Err(e);
     }
+    // Every evaluation's fitness is finite (a failed run scores the finite penalty), so
+    // the first iteration sets the best.
+    let best = evaluations[gbest.2.expect("a completed iteration sets the best")].clone();
     let best_gains = spec.template.with(&names, &result.best_position)?;
     Ok(TuneOutcome {
         params: spec.params.clone(),
+        objective,
         start,
         best_values: result.best_position,
         best_fitness: result.best_fitness,
+        best,
         best_gains,
         history,
         evaluations,
@@ -678,30 +1100,49 @@ pub mod files {
     pub const SUMMARY_JSON: &str = "tune.json";
 }
 
+/// A scenario of the tuning, as `tune.json` lists it.
+#[derive(Debug, Clone, Serialize)]
+pub struct ScenarioEntry<'a> {
+    /// Its name (keys the per-scenario columns of `evaluations.csv`).
+    pub name: &'a str,
+    /// Its file.
+    pub file: &'a Path,
+}
+
 /// The summary written as `tune.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary<'a> {
-    /// Scenario name.
+    /// The first scenario's name (as in single-scenario tunings; all: `scenarios`).
     pub scenario: &'a str,
+    /// Every scenario, in the order given.
+    pub scenarios: Vec<ScenarioEntry<'a>>,
     /// Algorithm, when registered.
     pub algorithm: Option<&'static str>,
     /// Tuned parameters and ranges.
     pub params: &'a [ParamRange],
+    /// The fitness: `itae` (m s^2) or `normalised` (`J`; see the module docs).
+    pub objective: &'static str,
+    /// Weight `W` of the valve command's total variation.
+    pub tv_weight: f64,
     /// PSO seed.
     pub seed: u64,
     /// Swarm size.
     pub particles: usize,
     /// Iterations.
     pub iterations: usize,
-    /// Evaluations run (start excluded).
+    /// Particles evaluated (start excluded).
     pub evaluations: usize,
-    /// Parallel evaluations.
+    /// Runs (evaluations x scenarios, start excluded).
+    pub runs: usize,
+    /// Parallel runs.
     pub jobs: usize,
-    /// Start gains: values and fitness.
+    /// Start gains: values, fitness, per-scenario ITAE and TV.
     pub start: &'a Evaluation,
+    /// The best particle: values, fitness, per-scenario ITAE and TV.
+    pub best: &'a Evaluation,
     /// Best values.
     pub best_values: &'a [f64],
-    /// Best fitness (ITAE, m s^2).
+    /// Best fitness (ITAE in m s^2, or `J`).
     pub best_fitness: f64,
     /// `100 (start - best) / start`.
     pub improvement_percent: f64,
@@ -713,21 +1154,49 @@ pub struct Summary<'a> {
     pub wall_time_s: f64,
 }
 
+/// The scenario names, joined for titles and headers.
+fn scenario_names(spec: &TuneSpec) -> String {
+    spec.scenarios
+        .iter()
+        .map(|s| format!("`{}`", s.file.name))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// `x` for a CSV cell; empty when unknown.
+fn cell(x: Option<f64>) -> String {
+    x.map_or_else(String::new, |v| v.to_string())
+}
+
 /// Writes the outputs into `spec.out_dir`: [`files::BEST_GAINS`] (with a comment header
 /// saying how it was made), the CSVs, the summary and the plot.
 pub fn write_outputs(spec: &TuneSpec, o: &TuneOutcome) -> Result<(), TuneError> {
     let dir = &spec.out_dir;
     let names: Vec<&str> = o.params.iter().map(|p| p.name.as_str()).collect();
-    let mut header = format!(
-        "# Tuned by `hil tune` (PSO, Tao et al. 2025 section 6) on scenario `{}`:\n\
-         # {} particles x {} iterations, seed {}, ITAE {:.6e} m s^2 (start gains: {:.6e}).\n",
-        spec.scenario.file.name,
-        spec.particles,
-        spec.iterations,
-        spec.seed,
-        o.best_fitness,
-        o.start.fitness
-    );
+    let mut header = match o.objective {
+        Objective::Itae => format!(
+            "# Tuned by `hil tune` (PSO, Tao et al. 2025 section 6) on scenario {}:\n\
+             # {} particles x {} iterations, seed {}, ITAE {:.6e} m s^2 (start gains: {:.6e}).\n",
+            scenario_names(spec),
+            spec.particles,
+            spec.iterations,
+            spec.seed,
+            o.best_fitness,
+            o.start.fitness
+        ),
+        Objective::Normalised { .. } => format!(
+            "# Tuned by `hil tune` (PSO, Tao et al. 2025 section 6) on scenarios {}:\n\
+             # {} particles x {} iterations, seed {}, tv weight {}, J {:.6e} \
+             (start gains: {:.6e}).\n",
+            scenario_names(spec),
+            spec.particles,
+            spec.iterations,
+            spec.seed,
+            spec.tv_weight,
+            o.best_fitness,
+            o.start.fitness
+        ),
+    };
     for p in &o.params {
         let _ = writeln!(header, "# {} searched in {}..{}", p.name, p.lower, p.upper);
     }
@@ -760,11 +1229,16 @@ pub fn write_outputs(spec: &TuneSpec, o: &TuneOutcome) -> Result<(), TuneError> 
     let path = dir.join(files::CONVERGENCE_CSV);
     std::fs::write(&path, csv).map_err(io_err(&path))?;
 
+    // The columns of single-scenario tunings first, then ITAE and TV per scenario.
     let mut csv = String::from("iteration,particle");
     for n in &names {
         let _ = write!(csv, ",{n}");
     }
-    csv.push_str(",fitness,status,deadline_misses\n");
+    csv.push_str(",fitness,status,deadline_misses");
+    for s in &spec.scenarios {
+        let _ = write!(csv, ",{0}_itae,{0}_tv", s.file.name);
+    }
+    csv.push('\n');
     for e in std::iter::once(&o.start).chain(&o.evaluations) {
         let it = e.iteration.map_or("start".to_string(), |i| i.to_string());
         let _ = write!(csv, "{it},{}", e.particle);
@@ -775,21 +1249,37 @@ pub fn write_outputs(spec: &TuneSpec, o: &TuneOutcome) -> Result<(), TuneError> 
             EvalStatus::Completed => "completed",
             EvalStatus::Penalised(_) => "penalised",
         };
-        let _ = writeln!(csv, ",{},{status},{}", e.fitness, e.deadline_misses);
+        let _ = write!(csv, ",{},{status},{}", e.fitness, e.deadline_misses);
+        for c in &e.cases {
+            let _ = write!(csv, ",{},{}", cell(c.itae), cell(c.tv));
+        }
+        csv.push('\n');
     }
     let path = dir.join(files::EVALUATIONS_CSV);
     std::fs::write(&path, csv).map_err(io_err(&path))?;
 
     let summary = Summary {
-        scenario: &spec.scenario.file.name,
+        scenario: &spec.scenarios[0].file.name,
+        scenarios: spec
+            .scenarios
+            .iter()
+            .map(|s| ScenarioEntry {
+                name: &s.file.name,
+                file: &s.path,
+            })
+            .collect(),
         algorithm: spec.template.algorithm().map(Algorithm::name),
         params: &o.params,
+        objective: o.objective.name(),
+        tv_weight: spec.tv_weight,
         seed: spec.seed,
         particles: spec.particles,
         iterations: spec.iterations,
         evaluations: o.evaluations.len(),
+        runs: o.evaluations.len() * spec.scenarios.len(),
         jobs: spec.jobs,
         start: &o.start,
+        best: &o.best,
         best_values: &o.best_values,
         best_fitness: o.best_fitness,
         improvement_percent: 100.0 * (o.start.fitness - o.best_fitness) / o.start.fitness,
@@ -822,13 +1312,17 @@ fn write_plot(spec: &TuneSpec, o: &TuneOutcome) -> Result<(), TuneError> {
         spec.template
             .algorithm()
             .map_or("controller", Algorithm::name),
-        spec.scenario.file.name
+        spec.scenarios
+            .iter()
+            .map(|s| s.file.name.as_str())
+            .collect::<Vec<_>>()
+            .join(" + ")
     );
     crate::plot::line_chart(
         &spec.out_dir.join(files::CONVERGENCE_SVG),
         &title,
         "iteration",
-        "ITAE (m s^2)",
+        o.objective.label(),
         &[
             crate::plot::Series {
                 label: "best so far",
@@ -876,6 +1370,66 @@ mod tests {
             .unwrap();
         assert!((v - 0.001).abs() < 1e-12, "{v}");
         assert_eq!(itae_of_run(dir.path(), &["arm".into()]).unwrap(), None);
+    }
+
+    fn case(itae: f64, tv: f64) -> CaseResult {
+        CaseResult {
+            scenario: "c".into(),
+            itae: Some(itae),
+            tv: Some(tv),
+            status: EvalStatus::Completed,
+            deadline_misses: 0,
+        }
+    }
+
+    #[test]
+    fn objective_normalises_each_case_by_the_start() {
+        let w = 0.5;
+        let o = Objective::Normalised {
+            tv_weight: w,
+            start: vec![(0.01, 100.0), (2.0, 4.0)],
+        };
+        let start = [case(0.01, 100.0), case(2.0, 4.0)];
+        assert_eq!(o.fitness(&start), 2.0 * (1.0 + w));
+        // Halving one case's ITAE and doubling the other's TV.
+        let j = o.fitness(&[case(0.005, 100.0), case(2.0, 8.0)]);
+        assert!((j - (0.5 + w + 1.0 + 2.0 * w)).abs() < 1e-12, "{j}");
+        // One failed case penalises the whole particle.
+        let mut failed = case(1e-9, 1e-9);
+        failed.status = EvalStatus::Penalised("crash".into());
+        assert_eq!(o.fitness(&[case(0.001, 1.0), failed]), PENALTY);
+        // W = 0 ignores TV, even a missing one.
+        let o0 = Objective::Normalised {
+            tv_weight: 0.0,
+            start: vec![(0.01, f64::NAN)],
+        };
+        let mut no_tv = case(0.02, 0.0);
+        no_tv.tv = None;
+        assert_eq!(o0.fitness(&[no_tv]), 2.0);
+        // The paper's ITAE is the one case's ITAE, unnormalised.
+        assert_eq!(Objective::Itae.fitness(&[case(0.0123, 5.0)]), 0.0123);
+    }
+
+    #[test]
+    fn a_zero_to_normalise_by_is_refused_naming_the_file() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/paper/ramp.toml");
+        let s = vec![Scenario::load(&path).unwrap()];
+        assert_eq!(
+            Objective::from_start(&s, 0.0, &[case(0.0, 0.0)]).unwrap(),
+            Objective::Itae
+        );
+        for (start, w, what) in [
+            (case(0.0, 1.0), 1.0, "ITAE"),
+            (case(1.0, 0.0), 1.0, "total variation"),
+        ] {
+            let e = Objective::from_start(&s, w, &[start])
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("ramp.toml") && e.contains(what), "{e}");
+        }
+        // Without a TV term, a still valve is no obstacle.
+        let two = vec![s[0].clone(), s[0].clone()];
+        assert!(Objective::from_start(&two, 0.0, &[case(1.0, 0.0), case(1.0, 0.0)]).is_ok());
     }
 
     #[test]
