@@ -153,3 +153,27 @@ fn pid_options() {
     ));
     assert_eq!(e.field(), Some("tracking_time"));
 }
+
+#[test]
+fn every_shipped_gains_file_loads_and_builds() {
+    // fixtures/gains and its subdirectories (alternative tunings for `hil paper --gains-dir`).
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/gains");
+    let mut dirs = vec![root];
+    let mut seen = 0;
+    while let Some(dir) = dirs.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                dirs.push(path);
+            } else if path.extension().is_some_and(|e| e == "toml") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                let g = Gains::from_toml_str(&text, &path.display().to_string())
+                    .unwrap_or_else(|e| panic!("{e}"));
+                g.build()
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                seen += 1;
+            }
+        }
+    }
+    assert!(seen >= 7, "only {seen} gains files found");
+}
