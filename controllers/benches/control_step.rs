@@ -17,6 +17,7 @@ fn samples() -> Vec<(Measurement, Reference)> {
                 velocity: 0.05 * t.cos(),
                 p_cap: 7.0e6 + 1e5 * t.sin(),
                 p_rod: 8.0e6,
+                load_force: 0.0,
             };
             let r = Reference {
                 pos: 0.2 + 0.05 * (t + 0.01).sin(),

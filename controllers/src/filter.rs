@@ -75,6 +75,7 @@ impl MeasurementFilter {
             velocity: pass(&mut self.velocity, m.velocity),
             p_cap: pass(&mut self.p_cap, m.p_cap),
             p_rod: pass(&mut self.p_rod, m.p_rod),
+            load_force: m.load_force,
         }
     }
 
@@ -117,6 +118,7 @@ mod tests {
             velocity: p,
             p_cap: p,
             p_rod: 2.0 * p,
+            load_force: 0.0,
         };
         let mut f = MeasurementFilter::new(Some(10.0), None);
         f.apply(0.002, &m(1.0));

@@ -24,6 +24,7 @@
 //! start = "zero"             # or "bumpless" (crate::smbc, "Bumpless start")
 //! pressure_filter_hz = 20.0  # Hz, low-pass on the pressures; absent = unfiltered (crate::smbc)
 //! velocity_filter_hz = 20.0  # Hz, low-pass on the velocity; absent = unfiltered
+//! load_feedforward = false   # true: x3 from the pressures and the measured load force
 //! g3_floor_fraction = 0.05
 //! output_limit = 10.0
 //!
@@ -298,6 +299,19 @@ impl Reader<'_> {
         }
     }
 
+    fn boolean(&mut self, key: &'static str) -> Result<Option<bool>, GainsError> {
+        self.used.push(key);
+        match self.table.get(key) {
+            None => Ok(None),
+            Some(Value::Boolean(b)) => Ok(Some(*b)),
+            Some(other) => Err(GainsError::Field {
+                source_name: String::new(),
+                field: key.to_owned(),
+                reason: format!("must be true or false, got a {}", other.type_str()),
+            }),
+        }
+    }
+
     fn gain(&mut self, key: &'static str) -> Result<f64, GainsError> {
         let v = self.number(key)?.ok_or_else(|| GainsError::Missing {
             source_name: String::new(),
@@ -525,6 +539,7 @@ impl Gains {
             boundary_layer: r.number("boundary_layer")?,
             pressure_filter_hz: r.number("pressure_filter_hz")?,
             velocity_filter_hz: r.number("velocity_filter_hz")?,
+            load_feedforward: r.boolean("load_feedforward")?.unwrap_or(d.load_feedforward),
             g3_floor_fraction: r
                 .number("g3_floor_fraction")?
                 .unwrap_or(d.g3_floor_fraction),
@@ -640,6 +655,9 @@ impl Gains {
                 t.insert("boundary_layer".into(), phi.into());
             }
             t.insert("start".into(), p.start.name().into());
+            if p.load_feedforward {
+                t.insert("load_feedforward".into(), true.into());
+            }
             for (k, fc) in [
                 ("pressure_filter_hz", p.pressure_filter_hz),
                 ("velocity_filter_hz", p.velocity_filter_hz),
@@ -747,7 +765,7 @@ mod tests {
     }
 
     #[test]
-    fn start_and_pressure_filter_are_read_checked_and_written_back() {
+    fn start_filters_and_load_feedforward_are_read_checked_and_written_back() {
         let text = format!(
             "algorithm = \"smbc\"\n{SMBC}start = \"bumpless\"\npressure_filter_hz = 5.0\nvelocity_filter_hz = 15.0\n"
         );
@@ -760,11 +778,23 @@ mod tests {
         let paper = Gains::from_toml_str(&format!("algorithm = \"smbc\"\n{SMBC}"), "p").unwrap();
         let Gains::Smbc(p) = &paper else { panic!() };
         assert_eq!((p.start, p.pressure_filter_hz), (Start::Zero, None));
+        assert!(
+            !p.load_feedforward,
+            "absent: x3 from the pressures alone, as before"
+        );
+        let lf = format!("algorithm = \"nndo-smbc\"\n{SMBC}load_feedforward = true\n");
+        let g = Gains::from_toml_str(&lf, "g.toml").unwrap();
+        let Gains::NndoSmbc(p) = &g else {
+            panic!("{g:?}")
+        };
+        assert!(p.smbc.load_feedforward);
+        assert_eq!(Gains::from_toml_str(&g.to_toml_string(), "b").unwrap(), g);
         for (bad, field) in [
             ("start = \"warm\"\n", "start"),
             ("pressure_filter_hz = -1.0\n", "pressure_filter_hz"),
             ("pressure_filter_hz = nan\n", "pressure_filter_hz"),
             ("velocity_filter_hz = 0.0\n", "velocity_filter_hz"),
+            ("load_feedforward = 1\n", "load_feedforward"),
         ] {
             let text = format!("algorithm = \"nndo-smbc\"\n{SMBC}{bad}");
             let e = Gains::from_toml_str(&text, "g.toml").unwrap_err();

@@ -61,6 +61,10 @@ pub struct Measurement {
     pub p_cap: f64,
     /// Rod-side (annulus) chamber pressure, Pa (gauge).
     pub p_rod: f64,
+    /// Load force from the bench's load cell (`<Cyl>_Motion.force`), N, + opposing
+    /// extension. What it includes depends on where the bench's cell sits (the plant's
+    /// `load.cell`); only a law configured with `load_feedforward` reads it.
+    pub load_force: f64,
 }
 
 impl Measurement {
@@ -70,6 +74,7 @@ impl Measurement {
             && self.velocity.is_finite()
             && self.p_cap.is_finite()
             && self.p_rod.is_finite()
+            && self.load_force.is_finite()
     }
 }
 

@@ -84,6 +84,22 @@
 //! the load only up to the breakaway force, so the started estimate is then off by up to
 //! that force (`hil paper`'s ramp starts stuck: see docs/paper.md).
 //!
+//! # Measured load (optional, `load_feedforward = true`; default off)
+//!
+//! The paper's model is `x2' = (A1 P1 - A2 P2 - B x2 - F_L - G)/m` and its chain
+//! `x2' = x3`, so its `x3` can only be the acceleration with the load in it, and its bench
+//! measures the load force. By default `x3 = (A1 P1 - A2 P2)/m` from the pressures alone
+//! (`shared/paper.md` reads it so), and a load then enters as the `x2`-channel
+//! disturbance `-F_L/m`: the inner loop regulates the hydraulic force, which makes the rod
+//! soft against a varying load (a load the pressures carry reads as an acceleration the
+//! law fights). With `load_feedforward` the law takes `x3 = (A1 P1 - A2 P2 - F_L)/m` with
+//! `F_L` the bench's load cell ([`Measurement::load_force`]); weight, friction and the
+//! mass error stay with the integral or an observer. This is only right if the cell reads
+//! the external load: on `bench_cylinder` that is `load.cell = "load"` (a cell at the rod
+//! eye also carries the inertia of the mass beyond it, and then `x3` would lose most of
+//! the acceleration). `hil paper`'s cases put the cell at the load; docs/paper.md, "The
+//! measured load in x3", has the figures.
+//!
 //! # Measurement low-pass (optional, `pressure_filter_hz`, `velocity_filter_hz`; default
 //! none = the paper's)
 //!
@@ -159,6 +175,10 @@ pub struct SmbcParams {
     pub pressure_filter_hz: Option<f64>,
     /// The same on the measured velocity, Hz; `None` = the paper's (unfiltered).
     pub velocity_filter_hz: Option<f64>,
+    /// Whether `x3` subtracts the measured load force, `x3 = (A1 P1 - A2 P2 - F_L)/m`
+    /// (see the [module docs](self), "Measured load"); `false` = `x3` from the pressures
+    /// alone.
+    pub load_feedforward: bool,
     /// Boundary-layer width `phi`, m/s^2; `None` = the paper's `sgn(s)`.
     pub boundary_layer: Option<f64>,
     /// The `g3` floor as a fraction of [`PlantModel::g3_nominal`].
@@ -182,6 +202,7 @@ impl Default for SmbcParams {
             start: Start::Zero,
             pressure_filter_hz: None,
             velocity_filter_hz: None,
+            load_feedforward: false,
             boundary_layer: None,
             g3_floor_fraction: 0.05,
             output_limit: VOLTS_MAX,
@@ -539,10 +560,15 @@ impl Smbc {
 
     /// Model terms and chain states from a measurement.
     pub fn measure(&self, m: &Measurement) -> (ChainState, ModelTerms) {
-        let terms = self
+        let mut terms = self
             .params
             .model
             .terms(m.position, m.velocity, m.p_cap, m.p_rod);
+        if self.params.load_feedforward {
+            // x3 is then the model's acceleration, load included: the observer and the
+            // law see the same chain.
+            terms.x3 -= m.load_force / self.params.model.moving_mass;
+        }
         (
             ChainState {
                 x1: m.position,
@@ -837,6 +863,7 @@ pub(crate) mod tests {
             velocity: 0.0,
             p_cap: 8e6,
             p_rod: 6e6,
+            load_force: 0.0,
         };
         let r = Reference::hold(0.2);
         let u_eq = |c: &Command| c.diagnostics.sliding.unwrap().u_eq;
@@ -864,6 +891,7 @@ pub(crate) mod tests {
             velocity: p * 0.01 / 1e6,
             p_cap: p,
             p_rod: p,
+            load_force: 0.0,
         };
         let r = Reference::hold(0.2);
         smbc.update(0.002, &at(5e6), &r);
@@ -889,5 +917,47 @@ pub(crate) mod tests {
             let e = bad.validate().unwrap_err();
             assert_eq!(e.field(), Some(field), "{e}");
         }
+    }
+
+    #[test]
+    fn load_feedforward_takes_the_measured_load_out_of_x3() {
+        // x3 = (A1 P1 - A2 P2)/m - F_L/m, by hand; g3 and f do not depend on the load.
+        let m = Measurement {
+            position: 0.2,
+            velocity: 0.01,
+            p_cap: 8e6,
+            p_rod: 6e6,
+            load_force: 2500.0,
+        };
+        let plain = Smbc::new(SmbcParams::default()).unwrap();
+        let fed = Smbc::new(SmbcParams {
+            load_feedforward: true,
+            ..SmbcParams::default()
+        })
+        .unwrap();
+        let model = PlantModel::default();
+        let hand = (model.a1() * 8e6 - model.a2() * 6e6) / model.moving_mass;
+        let ((x_plain, t_plain), (x_fed, t_fed)) = (plain.measure(&m), fed.measure(&m));
+        assert!(
+            (x_plain.x3 - hand).abs() < 1e-9 * hand.abs(),
+            "{} {hand}",
+            x_plain.x3
+        );
+        let expected = hand - 2500.0 / model.moving_mass;
+        assert!(
+            (x_fed.x3 - expected).abs() < 1e-9 * hand.abs(),
+            "{}",
+            x_fed.x3
+        );
+        assert_eq!(
+            t_fed.x3, x_fed.x3,
+            "the observer sees the same x3 as the law"
+        );
+        assert_eq!((t_fed.f, t_fed.g3_extend), (t_plain.f, t_plain.g3_extend));
+        let nan = Measurement {
+            load_force: f64::NAN,
+            ..m
+        };
+        assert!(!nan.is_finite(), "a NaN load is refused like any NaN input");
     }
 }

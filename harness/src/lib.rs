@@ -35,6 +35,7 @@ pub mod identify;
 pub mod metrics;
 pub mod paper;
 pub mod plot;
+mod pool;
 pub mod realtime;
 pub mod record;
 pub mod report;

@@ -17,7 +17,7 @@
 //! | output | `<name>.velocity` | m/s | rod velocity, + extending |
 //! | output | `<name>.pressure_cap` | Pa | cap-side (piston, A) chamber pressure, gauge, >= 0 |
 //! | output | `<name>.pressure_rod` | Pa | rod-side (annulus, B) chamber pressure, gauge, >= 0 |
-//! | output | `<name>.load_force` | N | load cell at the rod eye, + compressive: `(m - m_rod)*a + F_L + G` |
+//! | output | `<name>.load_force` | N | load cell, + compressive: at the rod eye (default) `(m - m_rod)*a + F_L + G`, at the load `F_L` ([`LoadCell`]) |
 //! | output | `<name>.spool_position` | 1 | spool position / full stroke (1 = fully open P->A) |
 //!
 //! The input load is called `external_force` and not `load_force` because port names are
@@ -87,6 +87,7 @@
 //! | `supply.return_pressure` | 0 | Pa | Table 1 |
 //! | `load.moving_mass` | 833 | kg | chosen for G2's 33.5 Hz (above) |
 //! | `load.rod_mass` | 40 | kg | Table 1 (piston-rod mass), part of `moving_mass` |
+//! | `load.cell` | `rod_eye` | — | where the load cell sits: `rod_eye` or `load` ([`LoadCell`]) |
 //! | `load.weight` | 981 | N | estimate: `G`, 100 kg (bucket + rod) acting along the rod; + pushes the rod in |
 //! | `initial.position` | 0.2 | m | mid-stroke |
 //! | `initial.external_force` | 0 | N | load assumed at reset, for the pressure balance |
@@ -176,6 +177,8 @@ pub struct LoadParams {
     pub rod_mass: f64,
     /// Weight `G` along the rod axis, N (+ pushes the rod in).
     pub weight: f64,
+    /// Where the load cell sits, i.e. what `<name>.load_force` reads ([`LoadCell`]).
+    pub cell: LoadCell,
 }
 
 impl Default for LoadParams {
@@ -184,8 +187,24 @@ impl Default for LoadParams {
             moving_mass: 833.0,
             rod_mass: 40.0,
             weight: 981.0,
+            cell: LoadCell::RodEye,
         }
     }
+}
+
+/// Where the bench's load cell sits (`load.cell`).
+///
+/// Why a choice: the paper lists a load-force sensor but not where it is, and its model
+/// `x2' = (A1 P1 - A2 P2 - B x2 - F_L - G)/m` uses the *external* load `F_L`, which only a
+/// cell between the loading device and the bucket measures. A cell at the rod eye (the
+/// usual place on a cylinder test rig) also carries the inertia of everything beyond it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LoadCell {
+    /// Between the rod and the load: reads `(m - m_rod) a + F_L + G`.
+    RodEye,
+    /// Between the loading device and the load: reads the external force `F_L` alone.
+    Load,
 }
 
 /// Initial state (`[initial]`).
@@ -546,7 +565,10 @@ impl BenchCylinder {
             self.v,
             ch[0].p,
             ch[1].p,
-            f.total - load.rod_mass * a,
+            match load.cell {
+                LoadCell::RodEye => f.total - load.rod_mass * a,
+                LoadCell::Load => self.f_ext,
+            },
             self.act.spool_opening(),
         ];
     }

@@ -249,6 +249,7 @@ impl Loop {
                 let i = c.index();
                 self.meas[i].position = m.position;
                 self.meas[i].velocity = m.velocity;
+                self.meas[i].load_force = m.force;
                 self.seen[i].motion = true;
                 self.ever_seen[i] = true;
             }

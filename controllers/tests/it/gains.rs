@@ -27,6 +27,7 @@ fn paper_gains_load_and_build() {
             velocity: 0.0,
             p_cap: 7e6,
             p_rod: 8e6,
+            load_force: 0.0,
         };
         assert!(
             c.update(0.002, &m, &Reference::hold(0.21))

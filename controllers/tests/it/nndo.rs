@@ -228,6 +228,7 @@ fn refused_update_keeps_weights_and_commands_zero() {
         velocity: 0.0,
         p_cap: 7e6,
         p_rod: 8e6,
+        load_force: 0.0,
     };
     for _ in 0..50 {
         Controller::update(&mut ctrl, 0.002, &m, &Reference::hold(0.2));

@@ -144,6 +144,7 @@ fn through_the_trait_with_measured_pressures() {
         velocity: 0.0,
         p_cap: 7.5e6,
         p_rod: 7.5e6,
+        load_force: 0.0,
     };
     let c = smbc.update(0.002, &m, &Reference::hold(0.2));
     let d = c.diagnostics.sliding.unwrap();

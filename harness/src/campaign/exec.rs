@@ -17,8 +17,7 @@
 //! `aborted`; no new run starts.
 
 use std::path::Path;
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use plant_models::Registry;
 use serde::{Deserialize, Serialize};
@@ -97,40 +96,29 @@ impl std::fmt::Debug for ExecOptions<'_> {
     }
 }
 
-/// Runs `todo` into `out/runs/<id>/` on `opts.jobs` threads; returns the results of the
-/// runs that ended (aborted ones included), in no particular order.
+/// Runs `todo` into `out/runs/<id>/` on `opts.jobs` threads, started in `todo`'s order;
+/// returns the results of the runs that ended (aborted ones included) in `todo`'s order.
+/// Once `opts.stop` is set no further run starts: those are missing from the results.
 pub fn run_all(
     plan: &Plan,
     todo: &[&PlannedRun],
     out: &Path,
     opts: &ExecOptions<'_>,
 ) -> Vec<RunResult> {
-    let next = AtomicUsize::new(0);
-    let results = Mutex::new(Vec::new());
-    let stopped = || opts.stop.is_some_and(|s| s.load(Ordering::Relaxed));
-    std::thread::scope(|scope| {
-        for _ in 0..opts.jobs.max(1).min(todo.len().max(1)) {
-            scope.spawn(|| {
-                loop {
-                    if stopped() {
-                        break;
-                    }
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(run) = todo.get(i) else { break };
-                    (opts.on_start)(run);
-                    let r = run_one(
-                        plan,
-                        run,
-                        &out.join(super::results::RUNS_DIR).join(&run.id),
-                        opts.stop,
-                    );
-                    (opts.on_done)(&r);
-                    results.lock().unwrap_or_else(|e| e.into_inner()).push(r);
-                }
-            });
-        }
-    });
-    results.into_inner().unwrap_or_else(|e| e.into_inner())
+    crate::pool::in_parallel(opts.jobs, todo.to_vec(), opts.stop, |_, run| {
+        (opts.on_start)(run);
+        let r = run_one(
+            plan,
+            run,
+            &out.join(super::results::RUNS_DIR).join(&run.id),
+            opts.stop,
+        );
+        (opts.on_done)(&r);
+        r
+    })
+    .into_iter()
+    .flatten()
+    .collect()
 }
 
 /// One run: a fresh directory, the scenario built from the plan, the runner, the report.

@@ -64,7 +64,7 @@ enum Command {
     #[command(after_help = EXIT_CODES)]
     Tune(tune::Args),
     /// Reproduce the paper's comparison: PID, PSO-SMBC, PSO-NNDO-SMBC on its four cases.
-    #[command(after_help = EXIT_CODES)]
+    #[command(after_help = paper::EXIT_CODES)]
     Paper(paper::Args),
     /// Build the rerun recording of a finished run from its files (default:
     /// recording.rrd in the run directory), or stream it to a viewer.

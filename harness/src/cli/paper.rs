@@ -7,6 +7,16 @@ use harness::paper::{self, PaperError, PaperSpec, files};
 use super::signals::Stop;
 use super::{Classify, CliResult, Exit, Failure};
 
+/// `hil paper`'s exit codes (its `--help`).
+pub(super) const EXIT_CODES: &str = "\
+Exit codes:
+  0  every run completed (comparison.md and comparison.json written)
+  1  a run failed (controller fault): both files are written, its metrics read \"failed\"
+     (null in the JSON) and the claims on its case \"n/a\"; or an I/O error
+  2  invalid input (arguments, a case file, a gains file missing)
+  4  a run could not be carried out (e.g. the controller could not be started)
+  130  aborted by SIGINT/SIGTERM";
+
 /// `hil paper` arguments.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -76,5 +86,20 @@ pub fn run(a: Args) -> CliResult {
         files::JSON,
         out.display()
     );
+    let failed = comparison.failed();
+    if let Some(first) = failed.first() {
+        return Err(Failure {
+            exit: Exit::Verdict(1),
+            error: anyhow::anyhow!(
+                "{} of {} runs failed, the claims on their cases are n/a; e.g. {} on {}: {} (see {})",
+                failed.len(),
+                comparison.entries.len(),
+                first.controller,
+                first.case,
+                first.failure().unwrap_or_default(),
+                first.run_dir.display()
+            ),
+        });
+    }
     Ok(())
 }

@@ -27,11 +27,20 @@
 //! (issue 5's "Must show"): on the sine and ramp, PSO-NNDO-SMBC below PSO-SMBC below PID
 //! on max, mean and std of the error; PSO-NNDO-SMBC with the lowest input total variation.
 //! Each claim is printed as holding or not; nothing is tuned or chosen here.
+//!
+//! # Failed runs
+//!
+//! A run that ends in a controller fault (the controller exits at start, crashes, trips
+//! the safe state) has no tracking to compare: whatever the report measured before the
+//! end would read as near-perfect (a rod at rest on a step's start is 0.000 mm off).
+//! Such an [`Entry`] has no metrics; its table cells read "failed" with the verdict and
+//! reason below the table, `comparison.json` has `null` for its numbers, and every claim
+//! that needs it is not decidable ("n/a", `holds: null`), its evidence naming the
+//! failure. `hil paper` then exits 1.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use controllers::Algorithm;
 use plant_models::Registry;
@@ -253,9 +262,10 @@ pub struct Entry {
     pub verdict: &'static str,
     /// Why, when not a pass.
     pub reason: String,
-    /// The report's metrics of the bucket cylinder.
+    /// The report's metrics of the bucket cylinder; `None` when the run failed (a
+    /// controller fault: nothing comparable was measured) or the report has none.
     #[serde(skip)]
-    pub metrics: TrackingMetrics,
+    pub metrics: Option<TrackingMetrics>,
     /// Step size, m (step cases), to express the overshoot in mm.
     #[serde(skip)]
     pub step_size_m: Option<f64>,
@@ -264,9 +274,23 @@ pub struct Entry {
 }
 
 impl Entry {
-    /// The measured value of a metric.
+    /// Why this run has no numbers to compare, e.g. `controller_fault (controller exited
+    /// with status 2 before its first heartbeat)`; `None` when it has them.
+    pub fn failure(&self) -> Option<String> {
+        if self.metrics.is_some() {
+            return None;
+        }
+        Some(if self.verdict == Verdict::ControllerFault.as_str() {
+            format!("{} ({})", self.verdict, self.reason)
+        } else {
+            format!("no metrics of the {CYLINDER} cylinder in the report")
+        })
+    }
+
+    /// The measured value of a metric; `None` when the run failed ([`Entry::failure`]) or
+    /// the metric does not apply.
     pub fn value(&self, metric: Metric) -> Option<f64> {
-        let m = &self.metrics;
+        let m = self.metrics.as_ref()?;
         match metric {
             Metric::Max => Some(m.max_abs_error_mm),
             Metric::Mean => Some(m.mean_abs_error_mm),
@@ -295,6 +319,14 @@ impl Comparison {
     /// The entry of a case and a contender index.
     pub fn entry(&self, case: usize, contender: usize) -> &Entry {
         &self.entries[case * CONTENDERS.len() + contender]
+    }
+
+    /// The runs that failed ([`Entry::failure`]), in [`CASES`] x [`CONTENDERS`] order.
+    pub fn failed(&self) -> Vec<&Entry> {
+        self.entries
+            .iter()
+            .filter(|e| e.failure().is_some())
+            .collect()
     }
 }
 
@@ -352,70 +384,48 @@ pub fn run(spec: &PaperSpec, stop: Option<&AtomicBool>) -> Result<Comparison, Pa
             jobs.push((case, c, step.map(|(from, to, _)| to - from), prepared));
         }
     }
-    let n = jobs.len();
-    let slots: Vec<Mutex<Option<Result<Entry, PaperError>>>> =
-        (0..n).map(|_| Mutex::new(None)).collect();
-    let queue: Vec<Mutex<Option<_>>> = jobs.into_iter().map(|j| Mutex::new(Some(j))).collect();
-    let next = AtomicUsize::new(0);
-    std::thread::scope(|s| {
-        for _ in 0..spec.jobs.clamp(1, n) {
-            s.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    if i >= n {
-                        break;
-                    }
-                    let Some((case, c, step_size_m, prepared)) =
-                        queue[i].lock().expect("queue lock").take()
-                    else {
-                        continue;
-                    };
-                    let dir = prepared.out_dir.clone();
-                    let r = runner::run(
-                        prepared,
-                        &RunOptions {
-                            stop,
-                            ..RunOptions::default()
-                        },
-                    )
-                    .map_err(|source| PaperError::Run {
-                        case: case.key,
-                        controller: c.label,
-                        source,
-                    })
-                    .and_then(|rep| {
-                        report::write(&rep, &dir).map_err(|e| PaperError::Io {
-                            path: dir.clone(),
-                            message: e.to_string(),
-                        })?;
-                        if rep.verdict == Verdict::Aborted {
-                            return Err(PaperError::Aborted);
-                        }
-                        Ok(Entry {
-                            case: case.key,
-                            controller: c.label,
-                            verdict: rep.verdict.as_str(),
-                            reason: rep.reason.clone(),
-                            metrics: rep
-                                .cylinders
-                                .get(CYLINDER)
-                                .map(|m| m.metrics.clone())
-                                .unwrap_or_default(),
-                            step_size_m,
-                            run_dir: dir,
-                        })
-                    });
-                    *slots[i].lock().expect("slot lock") = Some(r);
-                }
-            });
+    let results = crate::pool::in_parallel(spec.jobs, jobs, stop, |_, job| {
+        let (case, c, step_size_m, prepared) = job;
+        let dir = prepared.out_dir.clone();
+        let rep = runner::run(
+            prepared,
+            &RunOptions {
+                stop,
+                ..RunOptions::default()
+            },
+        )
+        .map_err(|source| PaperError::Run {
+            case: case.key,
+            controller: c.label,
+            source,
+        })?;
+        report::write(&rep, &dir).map_err(|e| PaperError::Io {
+            path: dir.clone(),
+            message: e.to_string(),
+        })?;
+        if rep.verdict == Verdict::Aborted {
+            return Err(PaperError::Aborted);
         }
+        // A controller fault leaves nothing to compare: whatever the run measured before
+        // it ended is not the controller's tracking.
+        let metrics = match rep.verdict {
+            Verdict::ControllerFault => None,
+            _ => rep.cylinders.get(CYLINDER).map(|m| m.metrics.clone()),
+        };
+        Ok(Entry {
+            case: case.key,
+            controller: c.label,
+            verdict: rep.verdict.as_str(),
+            reason: rep.reason.clone(),
+            metrics,
+            step_size_m,
+            run_dir: dir,
+        })
     });
-    let mut entries = Vec::with_capacity(n);
-    for slot in slots {
-        match slot.into_inner().expect("slot lock") {
-            Some(r) => entries.push(r?),
-            None => return Err(PaperError::Aborted),
-        }
+    let mut entries = Vec::with_capacity(results.len());
+    for r in results {
+        // Not started: the stop flag was set.
+        entries.push(r.ok_or(PaperError::Aborted)??);
     }
     Ok(Comparison { entries, durations })
 }
@@ -425,54 +435,77 @@ pub fn run(spec: &PaperSpec, stop: Option<&AtomicBool>) -> Result<Comparison, Pa
 pub struct Claim {
     /// The claim in words.
     pub claim: String,
-    /// Whether the measured numbers show it.
-    pub holds: bool,
-    /// The numbers it was decided on.
+    /// Whether the measured numbers show it; `None` (`null` in `comparison.json`, "n/a"
+    /// in the table) when it cannot be decided: a contender's run failed.
+    pub holds: Option<bool>,
+    /// The numbers it was decided on, or why a contender has none.
     pub evidence: String,
+}
+
+/// The claim `claim` on metric `m` of case `ci`: decided by `order(PID, PSO-SMBC,
+/// PSO-NNDO-SMBC)` when all three have a value, not decidable otherwise.
+fn claim(
+    c: &Comparison,
+    ci: usize,
+    m: Metric,
+    unit: &str,
+    claim: String,
+    order: impl Fn(f64, f64, f64) -> bool,
+) -> Claim {
+    let entries: Vec<&Entry> = (0..CONTENDERS.len()).map(|k| c.entry(ci, k)).collect();
+    let v: Vec<Option<f64>> = entries.iter().map(|e| e.value(m)).collect();
+    let holds = match (v[0], v[1], v[2]) {
+        (Some(p), Some(s), Some(n)) => Some(order(p, s, n)),
+        _ => None,
+    };
+    let evidence = entries
+        .iter()
+        .zip(&v)
+        .map(|(e, v)| match (e.failure(), v) {
+            (Some(why), _) => format!("{}: {why}", e.controller),
+            (None, Some(x)) => format!("{} {x:.3}{unit}", e.controller),
+            (None, None) => format!("{} -", e.controller),
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    Claim {
+        claim,
+        holds,
+        evidence,
+    }
 }
 
 /// Checks the claims of the paper (issue 5's "Must show") on `c`.
 pub fn claims(c: &Comparison) -> Vec<Claim> {
     let mut out = Vec::new();
-    let fmt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.3}"));
     for (ci, case) in CASES.iter().enumerate() {
         if case.step {
             continue;
         }
         for m in [Metric::Max, Metric::Mean, Metric::Std] {
-            let v: Vec<Option<f64>> = (0..3).map(|k| c.entry(ci, k).value(m)).collect();
-            let holds = matches!((v[0], v[1], v[2]), (Some(p), Some(s), Some(n)) if n < s && s < p);
-            out.push(Claim {
-                claim: format!(
+            out.push(claim(
+                c,
+                ci,
+                m,
+                "",
+                format!(
                     "{}: {}: PSO-NNDO-SMBC < PSO-SMBC < PID",
                     case.key,
                     m.label()
                 ),
-                holds,
-                evidence: format!(
-                    "PID {}, PSO-SMBC {}, PSO-NNDO-SMBC {}",
-                    fmt(v[0]),
-                    fmt(v[1]),
-                    fmt(v[2])
-                ),
-            });
+                |p, s, n| n < s && s < p,
+            ));
         }
     }
     for (ci, case) in CASES.iter().enumerate() {
-        let v: Vec<Option<f64>> = (0..3)
-            .map(|k| c.entry(ci, k).value(Metric::TotalVariation))
-            .collect();
-        let holds = matches!((v[0], v[1], v[2]), (Some(p), Some(s), Some(n)) if n < s && n < p);
-        out.push(Claim {
-            claim: format!("{}: PSO-NNDO-SMBC has the lowest input TV", case.key),
-            holds,
-            evidence: format!(
-                "PID {}, PSO-SMBC {}, PSO-NNDO-SMBC {} V",
-                fmt(v[0]),
-                fmt(v[1]),
-                fmt(v[2])
-            ),
-        });
+        out.push(claim(
+            c,
+            ci,
+            Metric::TotalVariation,
+            " V",
+            format!("{}: PSO-NNDO-SMBC has the lowest input TV", case.key),
+            |p, s, n| n < s && n < p,
+        ));
     }
     out
 }
@@ -492,10 +525,16 @@ fn cell(text: &str) -> String {
 
 /// The comparison as Markdown: per case, the paper's and the measured value of each
 /// metric per controller, and the improvements (PSO-SMBC over PID, PSO-NNDO-SMBC over
-/// PSO-SMBC), paper and measured; then the claims.
+/// PSO-SMBC), paper and measured; then the claims. A failed run's cells read "failed"
+/// (never a number), with its verdict and reason below the table; "—" is a value that
+/// does not exist (the paper gives none, or the metric does not apply).
 pub fn markdown(c: &Comparison) -> String {
     let f = |v: Option<f64>| v.map_or("—".to_string(), |x| format!("{x:.2}"));
     let pct = |v: Option<f64>| v.map_or("—".to_string(), |x| format!("{x:+.0} %"));
+    let measured = |e: &Entry, m: Metric| match e.failure() {
+        Some(_) => "failed".to_string(),
+        None => f(e.value(m)),
+    };
     let mut s = String::new();
     for (ci, case) in CASES.iter().enumerate() {
         let _ = writeln!(
@@ -509,16 +548,17 @@ pub fn markdown(c: &Comparison) -> String {
         for &m in Metric::for_case(case) {
             let p: Vec<Option<f64>> = (0..3).map(|k| paper_value(case, m, k)).collect();
             let v: Vec<Option<f64>> = (0..3).map(|k| c.entry(ci, k).value(m)).collect();
+            let e: Vec<&Entry> = (0..3).map(|k| c.entry(ci, k)).collect();
             let _ = writeln!(
                 s,
                 "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 cell(m.label()),
                 f(p[0]),
-                f(v[0]),
+                measured(e[0], m),
                 f(p[1]),
-                f(v[1]),
+                measured(e[1], m),
                 f(p[2]),
-                f(v[2]),
+                measured(e[2], m),
                 pct(improvement(p[0], p[1])),
                 pct(improvement(v[0], v[1])),
                 pct(improvement(p[1], p[2])),
@@ -527,11 +567,10 @@ pub fn markdown(c: &Comparison) -> String {
         }
         let bad: Vec<String> = (0..3)
             .map(|k| c.entry(ci, k))
-            .filter(|e| e.verdict == Verdict::ControllerFault.as_str())
-            .map(|e| format!("{}: {}", e.controller, e.reason))
+            .filter_map(|e| Some(format!("{}: {}", e.controller, e.failure()?)))
             .collect();
         if !bad.is_empty() {
-            let _ = writeln!(s, "\nNot comparable (controller fault): {}", bad.join("; "));
+            let _ = writeln!(s, "\nFailed, not comparable: {}", bad.join("; "));
         }
         s.push('\n');
     }
@@ -543,8 +582,12 @@ pub fn markdown(c: &Comparison) -> String {
             s,
             "| {} | {} | {} |",
             cell(&cl.claim),
-            if cl.holds { "yes" } else { "**no**" },
-            cl.evidence
+            match cl.holds {
+                Some(true) => "yes",
+                Some(false) => "**no**",
+                None => "n/a",
+            },
+            cell(&cl.evidence)
         );
     }
     s
@@ -558,24 +601,25 @@ pub fn json(c: &Comparison) -> serde_json::Value {
         let mut ctrls = serde_json::Map::new();
         for (k, ct) in CONTENDERS.iter().enumerate() {
             let e = c.entry(ci, k);
-            let m = &e.metrics;
+            // A failed run's metrics are null, never zeros.
+            let m = e.metrics.as_ref();
             let mut o = serde_json::json!({
                 "algorithm": ct.algorithm.name(),
                 "gains_file": ct.gains_file,
                 "verdict": e.verdict,
                 "reason": e.reason,
-                "max_abs_error_mm": m.max_abs_error_mm,
-                "mean_abs_error_mm": m.mean_abs_error_mm,
-                "std_error_mm": m.std_error_mm,
-                "rmse_mm": m.rmse_mm,
-                "input_total_variation": m.command_total_variation_v,
-                "samples": m.samples,
+                "max_abs_error_mm": e.value(Metric::Max),
+                "mean_abs_error_mm": e.value(Metric::Mean),
+                "std_error_mm": e.value(Metric::Std),
+                "rmse_mm": m.map(|m| m.rmse_mm),
+                "input_total_variation": e.value(Metric::TotalVariation),
+                "samples": m.map(|m| m.samples),
                 "run_dir": e.run_dir,
             });
             if case.step {
                 o["step"] = serde_json::json!({
                     "overshoot_mm": e.value(Metric::StepMax),
-                    "overshoot_percent": m.step.as_ref().map(|s| s.overshoot_percent),
+                    "overshoot_percent": m.and_then(|m| m.step.as_ref()).map(|s| s.overshoot_percent),
                     "steady_state_error_mm": e.value(Metric::SteadyState),
                     "settling_time_s": e.value(Metric::Settling),
                 });
@@ -599,7 +643,8 @@ pub fn json(c: &Comparison) -> serde_json::Value {
         );
     }
     serde_json::json!({
-        "schema_version": "1.0",
+        // 1.1: a failed run's metrics and an undecidable claim's `holds` are null.
+        "schema_version": "1.1",
         "cases": cases,
         "claims": claims(c),
     })
@@ -632,13 +677,13 @@ mod tests {
             controller: CONTENDERS[k].label,
             verdict: "pass",
             reason: String::new(),
-            metrics: TrackingMetrics {
+            metrics: Some(TrackingMetrics {
                 max_abs_error_mm: max,
                 mean_abs_error_mm: mean,
                 std_error_mm: std,
                 command_total_variation_v: tv,
                 ..TrackingMetrics::default()
-            },
+            }),
             step_size_m: None,
             run_dir: PathBuf::new(),
         }
@@ -669,7 +714,7 @@ mod tests {
         assert_eq!(cl.len(), 6 + 4);
         let failed: Vec<&str> = cl
             .iter()
-            .filter(|c| !c.holds)
+            .filter(|c| c.holds != Some(true))
             .map(|c| c.claim.as_str())
             .collect();
         assert_eq!(failed.len(), 2, "{failed:?}");
@@ -698,5 +743,117 @@ mod tests {
             json["cases"]["sine"]["controllers"]["PID"]["paper"]["Me, max |e| (mm)"],
             3.25
         );
+    }
+
+    /// [`comparison`] with PSO-SMBC's sine run failed as `run` records it: the verdict,
+    /// the reason, no metrics.
+    fn comparison_with_failed_sine_smbc() -> Comparison {
+        let mut c = comparison();
+        let ci = CASES.iter().position(|c| c.key == "sine").unwrap();
+        let e = &mut c.entries[ci * CONTENDERS.len() + 1];
+        e.verdict = Verdict::ControllerFault.as_str();
+        e.reason = "controller exited with status 2 | before its first heartbeat".into();
+        e.metrics = None;
+        c
+    }
+
+    #[test]
+    fn a_failed_run_makes_its_claims_not_decidable() {
+        let c = comparison_with_failed_sine_smbc();
+        assert_eq!(c.failed().len(), 1);
+        assert_eq!(c.failed()[0].controller, "PSO-SMBC");
+        let cl = claims(&c);
+        assert_eq!(cl.len(), 6 + 4);
+        for cl in &cl {
+            if cl.claim.starts_with("sine") {
+                assert_eq!(cl.holds, None, "{cl:?}");
+                assert!(
+                    cl.evidence.contains(
+                        "PSO-SMBC: controller_fault (controller exited with status 2 | before"
+                    ),
+                    "{cl:?}"
+                );
+                // The others' numbers are still shown.
+                assert!(cl.evidence.contains("PID 3.000") || cl.evidence.contains("PID 0.500"));
+                assert!(cl.evidence.contains("PSO-NNDO-SMBC 1.000"), "{cl:?}");
+            } else {
+                assert!(cl.holds.is_some(), "{cl:?}");
+            }
+        }
+        // The other cases are decided as without the failure.
+        let other = |c: &Comparison| -> Vec<Claim> {
+            claims(c)
+                .into_iter()
+                .filter(|c| !c.claim.starts_with("sine"))
+                .collect()
+        };
+        assert_eq!(other(&c), other(&comparison()));
+    }
+
+    #[test]
+    fn a_failed_run_shows_no_number_in_the_tables() {
+        let c = comparison_with_failed_sine_smbc();
+        let md = markdown(&c);
+        let sine = md
+            .split("### ")
+            .find(|s| s.starts_with("sine"))
+            .expect("a sine section");
+        let rows: Vec<Vec<String>> = sine
+            .lines()
+            .filter(|l| l.starts_with("| ") && !l.starts_with("| metric"))
+            .map(|l| {
+                l.replace("\\|", "/")
+                    .split('|')
+                    .map(|c| c.trim().to_string())
+                    .collect()
+            })
+            .collect();
+        assert_eq!(rows.len(), Metric::for_case(&CASES[2]).len(), "{sine}");
+        for r in &rows {
+            // ["", metric, PID paper, PID, SMBC paper, SMBC, NNDO paper, NNDO, 4 x improvement, ""]
+            assert_eq!(r.len(), 13, "{r:?}");
+            assert_eq!(r[5], "failed", "{r:?}");
+            assert_ne!(r[3], "failed", "{r:?}");
+            assert_ne!(r[7], "failed", "{r:?}");
+            // Measured improvements that involve the failed run: none.
+            assert_eq!((r[9].as_str(), r[11].as_str()), ("—", "—"), "{r:?}");
+        }
+        assert!(
+            sine.contains("Failed, not comparable: PSO-SMBC: controller_fault (controller exited"),
+            "{sine}"
+        );
+        // Only the failed case's table has "failed" cells.
+        assert_eq!(md.matches("| failed |").count(), rows.len(), "{md}");
+        let claim_rows: Vec<&str> = md.lines().filter(|l| l.starts_with("| sine: ")).collect();
+        assert_eq!(claim_rows.len(), 4, "{md}");
+        for l in &claim_rows {
+            assert!(l.contains(" | n/a | "), "{l}");
+            // The reason's pipe is escaped: the row keeps its 3 columns.
+            assert_eq!(l.replace("\\|", "").matches('|').count(), 4, "{l}");
+        }
+
+        let json = json(&c);
+        let e = &json["cases"]["sine"]["controllers"]["PSO-SMBC"];
+        assert_eq!(e["verdict"], "controller_fault");
+        for f in [
+            "max_abs_error_mm",
+            "mean_abs_error_mm",
+            "std_error_mm",
+            "rmse_mm",
+            "input_total_variation",
+            "samples",
+        ] {
+            assert!(e[f].is_null(), "{f}: {}", e[f]);
+        }
+        assert!(json["cases"]["sine"]["controllers"]["PID"]["max_abs_error_mm"].is_number());
+        let holds: Vec<&serde_json::Value> = json["claims"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|c| c["claim"].as_str().unwrap().starts_with("sine"))
+            .map(|c| &c["holds"])
+            .collect();
+        assert_eq!(holds.len(), 4);
+        assert!(holds.iter().all(|h| h.is_null()), "{holds:?}");
     }
 }

@@ -825,35 +825,6 @@ impl Evaluator<'_> {
     }
 }
 
-/// Runs `f(0)`, ..., `f(count - 1)` on up to `jobs` threads; the results in index order.
-fn in_parallel<T: Send>(jobs: usize, count: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
-    let next = AtomicUsize::new(0);
-    let slots: Vec<Mutex<Option<T>>> = (0..count).map(|_| Mutex::new(None)).collect();
-    std::thread::scope(|s| {
-        for _ in 0..jobs.clamp(1, count.max(1)) {
-            s.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    if i >= count {
-                        break;
-                    }
-                    let r = f(i);
-                    *slots[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
-                }
-            });
-        }
-    });
-    slots
-        .into_iter()
-        .map(|s| {
-            s.into_inner()
-                .unwrap_or_else(|e| e.into_inner())
-                // A thread that panicked re-panics at the end of the scope above.
-                .expect("every index was run")
-        })
-        .collect()
-}
-
 impl TuneSpec {
     /// Checks everything that can be checked without a run: the weight, the scenarios
     /// against each other (names, controller commands), the parameters against the
@@ -960,7 +931,7 @@ pub fn tune(
     let jobs = spec.jobs.max(1);
 
     let start_dir = spec.out_dir.join("start");
-    let start_cases = in_parallel(jobs.min(n), n, |k| {
+    let start_cases = crate::pool::in_parallel_all(jobs, (0..n).collect(), |_, k| {
         evaluator.run_case(&evaluator.case_dir(&start_dir, k), k, &start_values)
     })
     .into_iter()
@@ -993,7 +964,7 @@ pub fn tune(
         // Each particle's finished runs, to report its fitness as soon as it has all.
         let partial: Vec<Mutex<Vec<Option<CaseResult>>>> =
             swarm.iter().map(|_| Mutex::new(vec![None; n])).collect();
-        let runs = in_parallel(jobs, swarm.len() * n, |j| {
+        let runs = crate::pool::in_parallel_all(jobs, (0..swarm.len() * n).collect(), |_, j| {
             let (i, k) = (j / n, j % n);
             let dir = evals_dir.join(format!("i{iteration:03}-p{i:02}"));
             let case_dir = evaluator.case_dir(&dir, k);

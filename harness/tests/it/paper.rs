@@ -1,8 +1,32 @@
-//! `hil paper` end to end, on shortened cases: both outputs, all 12 entries.
+//! `hil paper` end to end, on shortened cases: both outputs, all 12 entries; a failed
+//! controller's runs are shown as failed, never as numbers.
 
 use std::time::Duration;
 
-use crate::common::{ensure_bench_controller, run_for, workspace};
+use std::path::Path;
+
+use crate::common::{Done, ensure_bench_controller, run_for, workspace};
+
+/// `hil paper` on the shipped cases, shortened to `duration` s, with the gains in `gains`.
+fn run_paper(out: &Path, gains: &Path, duration: &str) -> Done {
+    let cases = workspace().join("fixtures/paper");
+    run_for(
+        &[
+            "paper",
+            "--out",
+            out.to_str().unwrap(),
+            "--cases",
+            cases.to_str().unwrap(),
+            "--gains-dir",
+            gains.to_str().unwrap(),
+            "--duration",
+            duration,
+            "-j",
+            "2",
+        ],
+        Duration::from_secs(300),
+    )
+}
 
 #[test]
 fn paper_writes_markdown_and_json_with_all_entries() {
@@ -10,24 +34,7 @@ fn paper_writes_markdown_and_json_with_all_entries() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("paper");
     let ws = workspace();
-    let cases = ws.join("fixtures/paper").display().to_string();
-    let gains = ws.join("fixtures/gains").display().to_string();
-    let d = run_for(
-        &[
-            "paper",
-            "--out",
-            out.to_str().unwrap(),
-            "--cases",
-            &cases,
-            "--gains-dir",
-            &gains,
-            "--duration",
-            "0.4",
-            "-j",
-            "2",
-        ],
-        Duration::from_secs(300),
-    );
+    let d = run_paper(&out, &ws.join("fixtures/gains"), "0.4");
     assert_eq!(d.code, Some(0), "{}\n{}", d.stdout, d.stderr);
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("comparison.json")).unwrap())
@@ -83,4 +90,99 @@ fn paper_writes_markdown_and_json_with_all_entries() {
         assert!(md.contains(title), "{title} missing from comparison.md");
     }
     assert!(d.stdout.contains("PSO-NNDO-SMBC"));
+}
+
+/// A controller that exits at start (its gains file has an unknown key, so
+/// `bench-controller` refuses it) fails all four of its runs: `hil paper` still writes both
+/// files, shows those runs as failed and their cases' claims as n/a, and exits 1.
+#[test]
+fn paper_with_a_failing_controller_shows_no_numbers_for_it_and_exits_1() {
+    ensure_bench_controller();
+    let dir = tempfile::tempdir().unwrap();
+    let ws = workspace();
+    let gains = dir.path().join("gains");
+    std::fs::create_dir(&gains).unwrap();
+    for f in ["pid_bench.toml", "smbc_bench.toml", "nndo_smbc_bench.toml"] {
+        let mut text = std::fs::read_to_string(ws.join("fixtures/gains").join(f)).unwrap();
+        if f == "smbc_bench.toml" {
+            // At the top: below a [table] header it would belong to that table.
+            text = format!("not_a_gain = 1.0\n{text}");
+        }
+        std::fs::write(gains.join(f), text).unwrap();
+    }
+    let out = dir.path().join("paper");
+    let d = run_paper(&out, &gains, "0.2");
+    d.assert_code(1);
+    assert!(
+        d.stderr.contains("4 of 12 runs failed") && d.stderr.contains("controller_fault"),
+        "{}",
+        d.stderr
+    );
+
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("comparison.json")).unwrap())
+            .unwrap();
+    for (key, case) in json["cases"].as_object().unwrap() {
+        for (label, e) in case["controllers"].as_object().unwrap() {
+            if label == "PSO-SMBC" {
+                assert_eq!(e["verdict"], "controller_fault", "{key} {label}");
+                assert!(!e["reason"].as_str().unwrap().is_empty(), "{key} {label}");
+                for f in [
+                    "max_abs_error_mm",
+                    "mean_abs_error_mm",
+                    "input_total_variation",
+                ] {
+                    assert!(e[f].is_null(), "{key} {label} {f} = {}", e[f]);
+                }
+            } else {
+                assert_eq!(e["verdict"], "pass", "{key} {label}: {}", e["reason"]);
+                let v = &e["max_abs_error_mm"];
+                assert!(v.as_f64().is_some(), "{key} {label}: {v}");
+            }
+        }
+    }
+    // Every claim involves PSO-SMBC, so none can be decided.
+    let claims = json["claims"].as_array().unwrap();
+    assert!(claims.len() >= 10);
+    for c in claims {
+        assert!(c["holds"].is_null(), "{c}");
+    }
+
+    let md = std::fs::read_to_string(out.join("comparison.md")).unwrap();
+    assert_eq!(
+        md,
+        d.stdout.split("wrote ").next().unwrap(),
+        "stdout shows the file"
+    );
+    let claim_rows: Vec<&str> = md
+        .lines()
+        .filter(|l| l.contains("PSO-NNDO-SMBC <") || l.contains("lowest input TV"))
+        .collect();
+    assert_eq!(claim_rows.len(), claims.len(), "{md}");
+    for l in claim_rows {
+        assert!(l.contains("| n/a |"), "{l}");
+        assert!(l.contains("PSO-SMBC: controller_fault ("), "{l}");
+    }
+    assert!(!md.contains("PSO-SMBC 0.0"), "{md}");
+    // The per-case tables: PSO-SMBC's column (the 5th value) reads "failed" in every row.
+    let rows: Vec<Vec<&str>> = md
+        .lines()
+        .filter(|l| {
+            l.starts_with("| ")
+                && !l.starts_with("| metric")
+                && !l.starts_with("| claim")
+                && !l.contains(": ")
+        })
+        .map(|l| l.split(" | ").collect())
+        .collect();
+    assert!(rows.len() >= 4 * 4, "{md}");
+    for r in &rows {
+        assert_eq!(r[4], "failed", "{r:?}");
+        assert_ne!(r[2], "failed", "{r:?}");
+    }
+    assert_eq!(
+        md.matches("Failed, not comparable: PSO-SMBC: controller_fault")
+            .count(),
+        4
+    );
 }

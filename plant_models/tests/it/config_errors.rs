@@ -105,6 +105,15 @@ fn bad_override_is_blamed_on_the_override() {
     );
     let msg = error_for("zero_stroke.toml", &["name = bucket"]);
     assert!(msg.contains("strings need quotes"), "{msg}");
+    let msg = error_for(
+        "zero_stroke.toml",
+        &["cylinder.stroke = 0.3", "load.cell = \"piston\""],
+    );
+    assert!(
+        msg.starts_with("override `load.cell = \"piston\"`: load.cell: unknown variant `piston`"),
+        "{msg}"
+    );
+    assert!(msg.contains("rod_eye") && msg.contains("load"), "{msg}");
 }
 
 #[test]

@@ -2,7 +2,7 @@
 
 use plant_models::bench_cylinder::out;
 
-use crate::common::{bench, run};
+use crate::common::{DT, bench, run};
 
 #[test]
 fn reset_pressures_balance_the_load_and_the_rod_holds() {
@@ -116,4 +116,45 @@ fn end_stops_hold_the_rod_at_its_limits() {
     assert!(x_max < 0.401 && x_min > -0.001);
     assert!(o.last().unwrap()[out::VELOCITY].abs() < 1e-3);
     assert!(o2.last().unwrap()[out::VELOCITY].abs() < 1e-3);
+}
+
+#[test]
+fn the_load_cell_reads_what_its_placement_sees() {
+    // The same rod, valve and load with the cell at the rod eye and at the load: the
+    // motion is identical bit for bit (a sensor changes nothing), the cell at the load
+    // reads the applied F_L exactly, the one at the rod eye F_L + G + (m - m_rod) a.
+    let inputs = |k: usize| {
+        let t = k as f64 * DT;
+        [
+            2.0,
+            1500.0 + 1000.0 * (2.0 * std::f64::consts::PI * t).sin(),
+        ]
+    };
+    let mut eye = bench(&["initial.position = 0.1"]);
+    let mut at_load = bench(&["initial.position = 0.1", "load.cell = \"load\""]);
+    let (o_eye, o_load) = (run(&mut eye, 400, inputs), run(&mut at_load, 400, inputs));
+    let load = eye.params().load.clone();
+    let mut worst_inertia = 0.0_f64;
+    let mut peak_inertia = 0.0_f64;
+    for k in 1..399 {
+        assert_eq!(
+            o_eye[k][out::POSITION].to_bits(),
+            o_load[k][out::POSITION].to_bits()
+        );
+        assert_eq!(o_load[k][out::LOAD_FORCE], inputs(k)[1], "step {k}");
+        // Central difference of the sampled velocity: the acceleration at step k.
+        let a = (o_eye[k + 1][out::VELOCITY] - o_eye[k - 1][out::VELOCITY]) / (2.0 * DT);
+        let inertia = (load.moving_mass - load.rod_mass) * a;
+        let read = o_eye[k][out::LOAD_FORCE] - inputs(k)[1] - load.weight;
+        if k > 50 {
+            worst_inertia = worst_inertia.max((read - inertia).abs());
+            peak_inertia = peak_inertia.max(inertia.abs());
+        }
+    }
+    println!(
+        "load cell: at the load = F_L exactly; at the rod eye - F_L - G vs (m - m_rod) a: worst \
+         {worst_inertia:.1} N for an inertia force up to {peak_inertia:.1} N"
+    );
+    assert!(peak_inertia > 100.0, "the run must accelerate the load");
+    assert!(worst_inertia < 0.05 * peak_inertia);
 }
