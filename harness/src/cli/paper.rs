@@ -13,7 +13,7 @@ Exit codes:
   0  every run completed (comparison.md and comparison.json written)
   1  a run failed (controller fault): both files are written, its metrics read \"failed\"
      (null in the JSON) and the claims on its case \"n/a\"; or an I/O error
-  2  invalid input (arguments, a case file, a gains file missing)
+  2  invalid input (arguments, a case file, a gains file missing or invalid)
   4  a run could not be carried out (e.g. the controller could not be started)
   130  aborted by SIGINT/SIGTERM";
 

@@ -42,7 +42,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
-use controllers::Algorithm;
+use controllers::{Algorithm, Gains, GainsError};
 use plant_models::Registry;
 use serde::Serialize;
 
@@ -210,6 +210,10 @@ pub enum PaperError {
     /// A gains file is missing.
     #[error("gains file {} not found (run `hil tune`, see docs/paper.md)", .0.display())]
     MissingGains(PathBuf),
+    /// A gains file is invalid (syntax, a missing, negative or NaN gain, an unknown field,
+    /// the wrong algorithm); the message names the file and the field.
+    #[error(transparent)]
+    Gains(#[from] GainsError),
     /// A case's controller command does not take gains.
     #[error(transparent)]
     Command(#[from] CommandError),
@@ -345,6 +349,10 @@ pub fn run(spec: &PaperSpec, stop: Option<&AtomicBool>) -> Result<Comparison, Pa
         if !p.is_file() {
             return Err(PaperError::MissingGains(p));
         }
+        // Checked here, as the controller will read it: a bad file is invalid input (exit
+        // 2, naming the file and field), not twelve controller faults.
+        let text = std::fs::read_to_string(&p).map_err(io_err(&p))?;
+        Gains::from_toml_str_for(c.algorithm, &text, &p.display().to_string())?;
         gains.push(std::path::absolute(&p).map_err(io_err(&p))?);
     }
     // Every job is prepared before any runs, so bad input fails fast.

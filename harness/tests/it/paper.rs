@@ -7,9 +7,8 @@ use std::path::Path;
 
 use crate::common::{Done, ensure_bench_controller, run_for, workspace};
 
-/// `hil paper` on the shipped cases, shortened to `duration` s, with the gains in `gains`.
-fn run_paper(out: &Path, gains: &Path, duration: &str) -> Done {
-    let cases = workspace().join("fixtures/paper");
+/// `hil paper` on the cases in `cases`, shortened to `duration` s, with the gains in `gains`.
+fn run_paper(out: &Path, cases: &Path, gains: &Path, duration: &str) -> Done {
     run_for(
         &[
             "paper",
@@ -34,7 +33,12 @@ fn paper_writes_markdown_and_json_with_all_entries() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("paper");
     let ws = workspace();
-    let d = run_paper(&out, &ws.join("fixtures/gains"), "0.4");
+    let d = run_paper(
+        &out,
+        &ws.join("fixtures/paper"),
+        &ws.join("fixtures/gains"),
+        "0.4",
+    );
     assert_eq!(d.code, Some(0), "{}\n{}", d.stdout, d.stderr);
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("comparison.json")).unwrap())
@@ -92,29 +96,37 @@ fn paper_writes_markdown_and_json_with_all_entries() {
     assert!(d.stdout.contains("PSO-NNDO-SMBC"));
 }
 
-/// A controller that exits at start (its gains file has an unknown key, so
-/// `bench-controller` refuses it) fails all four of its runs: `hil paper` still writes both
-/// files, shows those runs as failed and their cases' claims as n/a, and exits 1.
+/// A controller that exits at start fails its runs: here the ramp case asks for a cylinder
+/// the bus does not carry (`--cylinders arm`), so `bench-controller` says so and exits in
+/// all three of its runs. `hil paper` still writes both files, shows those runs as failed
+/// and the ramp's claims as n/a, decides the other cases' claims, and exits 1.
 #[test]
 fn paper_with_a_failing_controller_shows_no_numbers_for_it_and_exits_1() {
     ensure_bench_controller();
     let dir = tempfile::tempdir().unwrap();
     let ws = workspace();
-    let gains = dir.path().join("gains");
-    std::fs::create_dir(&gains).unwrap();
-    for f in ["pid_bench.toml", "smbc_bench.toml", "nndo_smbc_bench.toml"] {
-        let mut text = std::fs::read_to_string(ws.join("fixtures/gains").join(f)).unwrap();
-        if f == "smbc_bench.toml" {
-            // At the top: below a [table] header it would belong to that table.
-            text = format!("not_a_gain = 1.0\n{text}");
-        }
-        std::fs::write(gains.join(f), text).unwrap();
+    let cases = dir.path().join("cases");
+    std::fs::create_dir(&cases).unwrap();
+    let plant = ws.join("fixtures/plants/bench_cylinder.toml");
+    for case in ["step_extend", "step_retract", "sine", "ramp"] {
+        let text = std::fs::read_to_string(ws.join("fixtures/paper").join(format!("{case}.toml")))
+            .unwrap()
+            .replace(
+                "\"../plants/bench_cylinder.toml\"",
+                &format!("{:?}", plant.display().to_string()),
+            );
+        let text = if case == "ramp" {
+            text.replace("\"--cylinders\", \"bucket\"", "\"--cylinders\", \"arm\"")
+        } else {
+            text
+        };
+        std::fs::write(cases.join(format!("{case}.toml")), text).unwrap();
     }
     let out = dir.path().join("paper");
-    let d = run_paper(&out, &gains, "0.2");
+    let d = run_paper(&out, &cases, &ws.join("fixtures/gains"), "0.3");
     d.assert_code(1);
     assert!(
-        d.stderr.contains("4 of 12 runs failed") && d.stderr.contains("controller_fault"),
+        d.stderr.contains("3 of 12 runs failed") && d.stderr.contains("controller_fault"),
         "{}",
         d.stderr
     );
@@ -124,7 +136,7 @@ fn paper_with_a_failing_controller_shows_no_numbers_for_it_and_exits_1() {
             .unwrap();
     for (key, case) in json["cases"].as_object().unwrap() {
         for (label, e) in case["controllers"].as_object().unwrap() {
-            if label == "PSO-SMBC" {
+            if key == "ramp" {
                 assert_eq!(e["verdict"], "controller_fault", "{key} {label}");
                 assert!(!e["reason"].as_str().unwrap().is_empty(), "{key} {label}");
                 for f in [
@@ -141,11 +153,12 @@ fn paper_with_a_failing_controller_shows_no_numbers_for_it_and_exits_1() {
             }
         }
     }
-    // Every claim involves PSO-SMBC, so none can be decided.
+    // The ramp's claims cannot be decided; every other claim is.
     let claims = json["claims"].as_array().unwrap();
     assert!(claims.len() >= 10);
     for c in claims {
-        assert!(c["holds"].is_null(), "{c}");
+        let on_ramp = c["claim"].as_str().unwrap().starts_with("ramp:");
+        assert_eq!(c["holds"].is_null(), on_ramp, "{c}");
     }
 
     let md = std::fs::read_to_string(out.join("comparison.md")).unwrap();
@@ -160,29 +173,53 @@ fn paper_with_a_failing_controller_shows_no_numbers_for_it_and_exits_1() {
         .collect();
     assert_eq!(claim_rows.len(), claims.len(), "{md}");
     for l in claim_rows {
-        assert!(l.contains("| n/a |"), "{l}");
-        assert!(l.contains("PSO-SMBC: controller_fault ("), "{l}");
+        let on_ramp = l.starts_with("| ramp:");
+        assert_eq!(l.contains("| n/a |"), on_ramp, "{l}");
+        assert_eq!(l.contains("PID: controller_fault ("), on_ramp, "{l}");
     }
-    assert!(!md.contains("PSO-SMBC 0.0"), "{md}");
-    // The per-case tables: PSO-SMBC's column (the 5th value) reads "failed" in every row.
-    let rows: Vec<Vec<&str>> = md
+    // The ramp's table: every controller's column reads "failed" in every row.
+    let ramp = md.split("### ramp").nth(1).unwrap();
+    let ramp = ramp.split("### ").next().unwrap();
+    let rows: Vec<Vec<&str>> = ramp
         .lines()
-        .filter(|l| {
-            l.starts_with("| ")
-                && !l.starts_with("| metric")
-                && !l.starts_with("| claim")
-                && !l.contains(": ")
-        })
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| metric"))
         .map(|l| l.split(" | ").collect())
         .collect();
-    assert!(rows.len() >= 4 * 4, "{md}");
+    assert!(rows.len() >= 4, "{ramp}");
     for r in &rows {
-        assert_eq!(r[4], "failed", "{r:?}");
-        assert_ne!(r[2], "failed", "{r:?}");
+        assert_eq!((r[2], r[4], r[6]), ("failed", "failed", "failed"), "{r:?}");
     }
-    assert_eq!(
-        md.matches("Failed, not comparable: PSO-SMBC: controller_fault")
-            .count(),
-        4
+    assert!(
+        ramp.contains("Failed, not comparable: PID: controller_fault"),
+        "{ramp}"
     );
+    assert!(!md.contains("PID 0.000,"), "{md}");
+}
+
+/// A gains file the controller would refuse is invalid input for `hil paper` itself:
+/// exit 2 before any run, naming the file and the field.
+#[test]
+fn paper_with_a_bad_gains_file_is_invalid_input_naming_file_and_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let ws = workspace();
+    let gains = dir.path().join("gains");
+    std::fs::create_dir(&gains).unwrap();
+    for f in ["pid_bench.toml", "smbc_bench.toml", "nndo_smbc_bench.toml"] {
+        let mut text = std::fs::read_to_string(ws.join("fixtures/gains").join(f)).unwrap();
+        if f == "smbc_bench.toml" {
+            // At the top: below a [table] header it would belong to that table.
+            text = format!("not_a_gain = 1.0\n{text}");
+        }
+        std::fs::write(gains.join(f), text).unwrap();
+    }
+    let out = dir.path().join("paper");
+    let d = run_paper(&out, &ws.join("fixtures/paper"), &gains, "0.2");
+    d.assert_code(2);
+    let bad = gains.join("smbc_bench.toml").display().to_string();
+    assert!(
+        d.stderr.contains(&bad) && d.stderr.contains("`not_a_gain`: unknown field"),
+        "{}",
+        d.stderr
+    );
+    assert!(!out.join("runs").exists(), "no run started");
 }
