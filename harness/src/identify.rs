@@ -153,7 +153,13 @@ impl Excitation {
             Shape::Steps => {
                 let half = (self.hold_s / dt).round().max(1.0) as usize;
                 (0..n)
-                    .map(|k| if (k / half) % 2 == 0 { 1.0 } else { -1.0 })
+                    .map(|k| {
+                        if (k / half).is_multiple_of(2) {
+                            1.0
+                        } else {
+                            -1.0
+                        }
+                    })
                     .collect()
             }
             Shape::Chirp => {
@@ -357,6 +363,8 @@ pub fn read_signals(path: &Path, columns: &Columns) -> Result<Record, SignalsErr
         let dt0 = times[1].1 - times[0].1;
         for w in times.windows(2) {
             let dt = w[1].1 - w[0].1;
+            // Written so that a NaN step also fails.
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
             if !(dt0 > 0.0) || (dt - dt0).abs() > 1e-6 * dt0.abs().max(1e-9) + 1e-9 {
                 return Err(SignalsError::Uneven {
                     path: path.to_path_buf(),

@@ -213,6 +213,8 @@ pub struct Resistance {
 pub fn mckyes_factors(alpha: f64, beta: f64, phi: f64, delta: f64) -> Option<[f64; 4]> {
     let cot = |x: f64| x.cos() / x.sin();
     let d = (alpha + delta).cos() + (alpha + delta).sin() * cot(beta + phi);
+    // Written so that a NaN (degenerate angles) also gives None.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     if !(d > 1e-9) || beta + phi >= std::f64::consts::PI {
         return None;
     }
@@ -281,6 +283,8 @@ impl SoilModel {
             n_a: 0.0,
             n_q: 0.0,
         };
+        // Written so that a NaN depth also gives no force.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(d > 0.0) {
             return zero;
         }

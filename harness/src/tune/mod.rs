@@ -216,6 +216,8 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> TuneError + '_ {
 
 /// The start gains, used as the template of every evaluation's gains file.
 #[derive(Debug, Clone, PartialEq)]
+// One per tuning, cloned per evaluation at most: the variants' size difference costs nothing.
+#[allow(clippy::large_enum_variant)]
 pub enum GainsTemplate {
     /// A gains file of a registered algorithm.
     Typed(Gains),
