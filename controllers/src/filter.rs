@@ -48,21 +48,31 @@ impl LowPass {
     }
 }
 
-/// Optional low-passes on a [`Measurement`]'s pressures (both with one corner) and
-/// velocity. The position is never filtered: it is the tracked variable.
+/// Optional low-passes on a [`Measurement`]'s pressures and load cell (all three with one
+/// corner) and velocity. The position is never filtered: it is the tracked variable.
+///
+/// Why the load cell with the pressures: a law with the measured load takes
+/// `x3 = (A1 P1 - A2 P2 - F_L)/m`, and the pressures carry the load (held still, the
+/// chambers balance it: `A1 P1 - A2 P2 = F_L`). Filtered pressures minus an unfiltered
+/// `F_L` would be the load's change over the filter's lag, read as an acceleration (1 kN
+/// at 1 Hz through a 2 Hz corner: a 0.45 kN phantom force); one corner for all three keeps
+/// `x3` what it is, since the filter is linear.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct MeasurementFilter {
     p_cap: Option<LowPass>,
     p_rod: Option<LowPass>,
+    load: Option<LowPass>,
     velocity: Option<LowPass>,
 }
 
 impl MeasurementFilter {
-    /// Pressure and velocity corners, Hz; `None` passes that signal through.
+    /// Pressure (and load cell) and velocity corners, Hz; `None` passes that signal
+    /// through.
     pub fn new(pressure_hz: Option<f64>, velocity_hz: Option<f64>) -> Self {
         Self {
             p_cap: pressure_hz.map(LowPass::new),
             p_rod: pressure_hz.map(LowPass::new),
+            load: pressure_hz.map(LowPass::new),
             velocity: velocity_hz.map(LowPass::new),
         }
     }
@@ -75,15 +85,20 @@ impl MeasurementFilter {
             velocity: pass(&mut self.velocity, m.velocity),
             p_cap: pass(&mut self.p_cap, m.p_cap),
             p_rod: pass(&mut self.p_rod, m.p_rod),
-            load_force: m.load_force,
+            load_force: pass(&mut self.load, m.load_force),
         }
     }
 
     /// Forgets every state.
     pub fn reset(&mut self) {
-        for f in [&mut self.p_cap, &mut self.p_rod, &mut self.velocity]
-            .into_iter()
-            .flatten()
+        for f in [
+            &mut self.p_cap,
+            &mut self.p_rod,
+            &mut self.load,
+            &mut self.velocity,
+        ]
+        .into_iter()
+        .flatten()
         {
             f.reset();
         }
@@ -118,7 +133,7 @@ mod tests {
             velocity: p,
             p_cap: p,
             p_rod: 2.0 * p,
-            load_force: 0.0,
+            load_force: 3.0 * p,
         };
         let mut f = MeasurementFilter::new(Some(10.0), None);
         f.apply(0.002, &m(1.0));
@@ -126,10 +141,14 @@ mod tests {
         assert_eq!((out.position, out.velocity), (2.0, 2.0));
         assert!(out.p_cap > 1.0 && out.p_cap < 2.0);
         assert!((out.p_rod - 2.0 * out.p_cap).abs() < 1e-12);
+        assert!(
+            (out.load_force - 3.0 * out.p_cap).abs() < 1e-12,
+            "the load with the pressures"
+        );
         let mut v = MeasurementFilter::new(None, Some(10.0));
         v.apply(0.002, &m(1.0));
         let out = v.apply(0.002, &m(2.0));
-        assert_eq!((out.p_cap, out.p_rod), (2.0, 4.0));
+        assert_eq!((out.p_cap, out.p_rod, out.load_force), (2.0, 4.0, 6.0));
         assert!(out.velocity > 1.0 && out.velocity < 2.0);
         assert_eq!(MeasurementFilter::default().apply(0.002, &m(3.0)), m(3.0));
     }

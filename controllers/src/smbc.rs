@@ -960,4 +960,36 @@ pub(crate) mod tests {
         };
         assert!(!nan.is_finite(), "a NaN load is refused like any NaN input");
     }
+
+    #[test]
+    fn filtered_pressures_minus_an_unfiltered_load_cell_read_as_an_acceleration() {
+        // Regression: with `pressure_filter_hz` and `load_feedforward` the load cell
+        // bypassed the filter. A rod held still against 1.5 kN + 1 kN sin(2 pi t), the
+        // chambers balancing the load at every instant (x3 = 0 exactly), then read the
+        // load's change over the 2 Hz filter's lag: |1 - 1/(1 + 0.5 j)| x 1 kN / m =
+        // 0.45 kN / 833 kg = 0.54 m/s^2 of phantom acceleration. Filtered with the
+        // pressures, the difference is filtered zero.
+        let model = PlantModel::default();
+        let mut smbc = Smbc::new(SmbcParams {
+            load_feedforward: true,
+            pressure_filter_hz: Some(2.0),
+            ..SmbcParams::default()
+        })
+        .unwrap();
+        let (dt, p_rod) = (0.002, 5e6);
+        let mut worst: f64 = 0.0;
+        for k in 0..2000 {
+            let load = 1500.0 + 1000.0 * (2.0 * std::f64::consts::PI * k as f64 * dt).sin();
+            let m = Measurement {
+                position: 0.2,
+                velocity: 0.0,
+                p_cap: (load + model.a2() * p_rod) / model.a1(),
+                p_rod,
+                load_force: load,
+            };
+            let filtered = smbc.filter(dt, &m);
+            worst = worst.max(smbc.measure(&filtered).0.x3.abs());
+        }
+        assert!(worst < 1e-9, "x3 up to {worst} m/s^2 for a rod at rest");
+    }
 }

@@ -338,11 +338,8 @@ mod tests {
         let [base, tip] = ["base_link", "bucket_tip"].map(|l| tree.link(l).unwrap());
         assert_eq!(turned[base], poses[base]);
         assert!((turned[tip].translation.vector - poses[tip].translation.vector).norm() > 0.1);
-        assert_eq!(tree.moving(|j| j == "arm_joint")[tip], true);
-        assert_eq!(
-            tree.moving(|j| j == "arm_joint")[tree.link("boom").unwrap()],
-            false
-        );
+        assert!(tree.moving(|j| j == "arm_joint")[tip]);
+        assert!(!tree.moving(|j| j == "arm_joint")[tree.link("boom").unwrap()]);
     }
 
     #[test]

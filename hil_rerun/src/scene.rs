@@ -14,6 +14,9 @@ use crate::kinematics::{CylinderKinematics, CylinderMount, Tree, isometry};
 use crate::logger::sim_time;
 use crate::{Error, paths};
 
+/// One body's pose per sample, as rerun logs it.
+type PoseTrack = Vec<(Point3<f64>, UnitQuaternion<f64>)>;
+
 /// What to draw.
 #[derive(Debug, Clone, Default)]
 pub enum Scene {
@@ -360,7 +363,8 @@ impl RobotLogger {
         let mut ref_poses = Vec::new();
         let mut link_poses: Vec<Vec<Isometry3<f64>>> =
             vec![Vec::with_capacity(n); self.tree.links.len()];
-        let mut cyl: Vec<[Vec<(Point3<f64>, UnitQuaternion<f64>)>; 2]> =
+        // Per cylinder, the (position, orientation) track of its barrel and of its rod.
+        let mut cyl: Vec<[PoseTrack; 2]> =
             vec![[Vec::with_capacity(n), Vec::with_capacity(n)]; self.cylinders.len()];
         let (mut tip_a, mut tip_r) = (Vec::with_capacity(n), Vec::with_capacity(n));
         for k in 0..n {

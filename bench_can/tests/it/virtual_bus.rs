@@ -374,10 +374,15 @@ fn socket_directory_is_private_to_the_user() {
     assert_eq!(meta.uid(), unsafe { libc::geteuid() });
 }
 
+/// What the client received: (id, data, timestamp) per frame.
+type ClientTraffic = Vec<(u32, Vec<u8>, u64)>;
+/// What the host received: (id, timestamp, own echo?) per frame.
+type HostTraffic = Vec<(u32, u64, bool)>;
+
 /// Virtual-time traffic of a lockstep-like host: per tick, ten frames from the host
 /// (one filtered out for the client) and an answer from the client. Returns what the
 /// client and the host received, with timestamps.
-fn lockstep_traffic(batch_sends: bool) -> (Vec<(u32, Vec<u8>, u64)>, Vec<(u32, u64, bool)>) {
+fn lockstep_traffic(batch_sends: bool) -> (ClientTraffic, HostTraffic) {
     let name = fresh_name("batch");
     let mut host = Host::bind(
         &name,

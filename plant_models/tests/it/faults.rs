@@ -313,7 +313,7 @@ mod excavator {
         p.true_outputs().to_vec()
     }
 
-    fn get(p: &Box<dyn Plant>, o: &[f64], name: &str) -> f64 {
+    fn get(p: &dyn Plant, o: &[f64], name: &str) -> f64 {
         o[p.ports().output_index(name).unwrap()]
     }
 
