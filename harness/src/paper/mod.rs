@@ -585,7 +585,8 @@ pub fn markdown(c: &Comparison) -> String {
     s.push_str(
         "### The paper's claims, on these numbers\n\n| claim | holds | measured |\n|---|---|---|\n",
     );
-    for cl in claims(c) {
+    let all = claims(c);
+    for cl in &all {
         let _ = writeln!(
             s,
             "| {} | {} | {} |",
@@ -598,7 +599,36 @@ pub fn markdown(c: &Comparison) -> String {
             cell(&cl.evidence)
         );
     }
+    let t = Tally::of(&all);
+    let _ = write!(s, "\n**{} of {} claims hold**", t.held, all.len());
+    if t.decided < all.len() {
+        let _ = write!(
+            s,
+            " ({} not decidable: a run failed)",
+            all.len() - t.decided
+        );
+    }
+    s.push_str(".\n");
     s
+}
+
+/// How many claims hold and how many could be decided at all.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Tally {
+    /// Claims whose `holds` is `Some(true)`.
+    pub held: usize,
+    /// Claims whose `holds` is not `None`.
+    pub decided: usize,
+}
+
+impl Tally {
+    /// The tally of `claims`.
+    pub fn of(claims: &[Claim]) -> Self {
+        Self {
+            held: claims.iter().filter(|c| c.holds == Some(true)).count(),
+            decided: claims.iter().filter(|c| c.holds.is_some()).count(),
+        }
+    }
 }
 
 /// `comparison.json`: per case and controller the metrics (and the paper's values),
@@ -650,11 +680,16 @@ pub fn json(c: &Comparison) -> serde_json::Value {
             }),
         );
     }
+    let claims = claims(c);
+    let tally = Tally::of(&claims);
     serde_json::json!({
         // 1.1: a failed run's metrics and an undecidable claim's `holds` are null.
-        "schema_version": "1.1",
+        // 1.2: `claims_held` and `claims_decided` (of the `claims` array's length).
+        "schema_version": "1.2",
         "cases": cases,
-        "claims": claims(c),
+        "claims": claims,
+        "claims_held": tally.held,
+        "claims_decided": tally.decided,
     })
 }
 
@@ -746,10 +781,15 @@ mod tests {
         for line in md.lines().filter(|l| l.starts_with("| Me")) {
             assert_eq!(line.replace("\\|", "").matches('|').count(), 12, "{line}");
         }
+        assert!(md.ends_with("\n**8 of 10 claims hold**.\n"), "{md}");
         let json = json(&comparison());
         assert_eq!(
             json["cases"]["sine"]["controllers"]["PID"]["paper"]["Me, max |e| (mm)"],
             3.25
+        );
+        assert_eq!(
+            (json["claims_held"].clone(), json["claims_decided"].clone()),
+            (8.into(), 10.into())
         );
     }
 
@@ -863,5 +903,15 @@ mod tests {
             .collect();
         assert_eq!(holds.len(), 4);
         assert!(holds.iter().all(|h| h.is_null()), "{holds:?}");
+        // The sine's 4 claims are not decidable; of the other 6, the ramp's std fails.
+        assert_eq!(
+            (json["claims_held"].clone(), json["claims_decided"].clone()),
+            (5.into(), 6.into())
+        );
+        assert!(
+            markdown(&c).ends_with("**5 of 10 claims hold** (4 not decidable: a run failed).\n"),
+            "{}",
+            markdown(&c)
+        );
     }
 }

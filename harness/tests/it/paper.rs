@@ -160,8 +160,20 @@ fn paper_with_a_failing_controller_shows_no_numbers_for_it_and_exits_1() {
         let on_ramp = c["claim"].as_str().unwrap().starts_with("ramp:");
         assert_eq!(c["holds"].is_null(), on_ramp, "{c}");
     }
+    let decided = claims.iter().filter(|c| !c["holds"].is_null()).count();
+    let held = claims.iter().filter(|c| c["holds"] == true).count();
+    assert_eq!(json["claims_decided"], decided);
+    assert_eq!(json["claims_held"], held);
 
     let md = std::fs::read_to_string(out.join("comparison.md")).unwrap();
+    assert!(
+        md.contains(&format!(
+            "**{held} of {} claims hold** ({} not decidable: a run failed).",
+            claims.len(),
+            claims.len() - decided
+        )),
+        "{md}"
+    );
     assert_eq!(
         md,
         d.stdout.split("wrote ").next().unwrap(),
