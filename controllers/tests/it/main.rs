@@ -3,6 +3,9 @@
 //! Run with `cargo test -p controllers --test it -- --nocapture` to see the measured
 //! numbers each test prints.
 
+// Runs the `bench-controller` binary over the virtual bus: needs the `cli` feature (the
+// binary and its bench_can dependency); the algorithms' tests do not.
+#[cfg(feature = "cli")]
 mod bench_controller;
 mod common;
 mod gains;
