@@ -105,12 +105,14 @@
 //!
 //! First-order low-passes ([`crate::filter`]) on both measured pressures (and the load
 //! cell, with the same corner, so that `x3` with the measured load stays consistent) and
-//! on the measured velocity before `x3`, `g3` and `f` are computed ([`Smbc::filter`]). The law
-//! feeds `x3` back with a gain of about `(c + k1 + k2 + h)/g3` (0.59 V per m/s^2 with the
-//! bench gains) and `x2` with about `h (c + k1 + k2)/g3` (77 V per m/s), so sensor noise
-//! and the hydraulic mode's ringing (the ~30 Hz stick-slip of `hil paper`'s ramp) reach
-//! the valve command. A filter trades that against phase lag in the loops it sits in: keep
-//! `fc` well above the tracking bandwidth and check the closed loop (docs/paper.md).
+//! on the measured velocity before `x3`, `g3` and `f` are computed ([`Smbc::filter`]).
+//! The law feeds `x3` back with a gain of about `(c + k1 + k2 + h)/g3` (0.59 V per m/s^2
+//! with the bench gains) and `x2` with about `h (c + k1 + k2)/g3` (77 V per m/s), so
+//! sensor noise and the hydraulic mode's ringing (the ~30 Hz stick-slip of `hil paper`'s
+//! ramp) reach the valve command, above the valve's ~3 Hz bandwidth, where it moves the
+//! spool hardly at all. A filter trades that against phase lag in the loops it sits in:
+//! keep `fc` well above the tracking bandwidth and check the closed loop (docs/paper.md,
+//! "Filters in both sliding-mode laws", has the trade-off measured).
 //!
 //! # Parameters
 //!
