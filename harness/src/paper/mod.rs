@@ -310,6 +310,19 @@ impl Entry {
     }
 }
 
+/// What a comparison was made from, so that its numbers can be traced to their gains
+/// (several gains sets are shipped, and `hil tune` makes more).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Inputs {
+    /// The cases' directory, as given.
+    pub cases_dir: PathBuf,
+    /// The gains files' directory, as given.
+    pub gains_dir: PathBuf,
+    /// Each contender's gains file as read, in [`CONTENDERS`] order (empty in unit
+    /// tests that build a [`Comparison`] by hand).
+    pub gains: Vec<toml::Table>,
+}
+
 /// All 12 runs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Comparison {
@@ -317,6 +330,8 @@ pub struct Comparison {
     pub entries: Vec<Entry>,
     /// Simulated duration of each case as run, s.
     pub durations: Vec<f64>,
+    /// What it was made from.
+    pub inputs: Inputs,
 }
 
 impl Comparison {
@@ -344,6 +359,7 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> PaperError + '_ {
 /// Loads and checks everything, then runs the 12 runs on `jobs` threads.
 pub fn run(spec: &PaperSpec, stop: Option<&AtomicBool>) -> Result<Comparison, PaperError> {
     let mut gains = Vec::new();
+    let mut tables = Vec::new();
     for c in &CONTENDERS {
         let p = spec.gains_dir.join(c.gains_file);
         if !p.is_file() {
@@ -353,6 +369,11 @@ pub fn run(spec: &PaperSpec, stop: Option<&AtomicBool>) -> Result<Comparison, Pa
         // 2, naming the file and field), not twelve controller faults.
         let text = std::fs::read_to_string(&p).map_err(io_err(&p))?;
         Gains::from_toml_str_for(c.algorithm, &text, &p.display().to_string())?;
+        // Recorded in comparison.json as read (it parses: the reader above accepted it).
+        tables.push(text.parse::<toml::Table>().map_err(|e| PaperError::Io {
+            path: p.clone(),
+            message: e.to_string(),
+        })?);
         gains.push(std::path::absolute(&p).map_err(io_err(&p))?);
     }
     // Every job is prepared before any runs, so bad input fails fast.
@@ -435,7 +456,15 @@ pub fn run(spec: &PaperSpec, stop: Option<&AtomicBool>) -> Result<Comparison, Pa
         // Not started: the stop flag was set.
         entries.push(r.ok_or(PaperError::Aborted)??);
     }
-    Ok(Comparison { entries, durations })
+    Ok(Comparison {
+        entries,
+        durations,
+        inputs: Inputs {
+            cases_dir: spec.cases_dir.clone(),
+            gains_dir: spec.gains_dir.clone(),
+            gains: tables,
+        },
+    })
 }
 
 /// One of the paper's orderings, checked on the measured numbers.
@@ -543,7 +572,11 @@ pub fn markdown(c: &Comparison) -> String {
         Some(_) => "failed".to_string(),
         None => f(e.value(m)),
     };
-    let mut s = String::new();
+    let mut s = format!(
+        "Cases `{}`, gains `{}` (`hil paper --cases {0} --gains-dir {1}`).\n\n",
+        c.inputs.cases_dir.display(),
+        c.inputs.gains_dir.display()
+    );
     for (ci, case) in CASES.iter().enumerate() {
         let _ = writeln!(
             s,
@@ -682,10 +715,27 @@ pub fn json(c: &Comparison) -> serde_json::Value {
     }
     let claims = claims(c);
     let tally = Tally::of(&claims);
+    let gains: serde_json::Map<String, serde_json::Value> = CONTENDERS
+        .iter()
+        .zip(&c.inputs.gains)
+        .map(|(ct, table)| {
+            let v = serde_json::json!({
+                "file": c.inputs.gains_dir.join(ct.gains_file),
+                "values": table,
+            });
+            (ct.label.to_string(), v)
+        })
+        .collect();
     serde_json::json!({
         // 1.1: a failed run's metrics and an undecidable claim's `holds` are null.
-        // 1.2: `claims_held` and `claims_decided` (of the `claims` array's length).
+        // 1.2: `claims_held` and `claims_decided` (of the `claims` array's length), and
+        // `inputs` (the cases' and gains' directories, each gains file as read).
         "schema_version": "1.2",
+        "inputs": {
+            "cases_dir": c.inputs.cases_dir,
+            "gains_dir": c.inputs.gains_dir,
+            "gains": gains,
+        },
         "cases": cases,
         "claims": claims,
         "claims_held": tally.held,
@@ -747,6 +797,18 @@ mod tests {
         Comparison {
             entries,
             durations: vec![1.0; 4],
+            inputs: Inputs {
+                cases_dir: "cases".into(),
+                gains_dir: "gains".into(),
+                gains: CONTENDERS
+                    .iter()
+                    .map(|c| {
+                        format!("algorithm = \"{}\"\nk1 = 1.5\n", c.algorithm.name())
+                            .parse()
+                            .unwrap()
+                    })
+                    .collect(),
+            },
         }
     }
 
@@ -791,6 +853,13 @@ mod tests {
             (json["claims_held"].clone(), json["claims_decided"].clone()),
             (8.into(), 10.into())
         );
+        // Where the numbers came from.
+        assert!(md.starts_with("Cases `cases`, gains `gains` ("), "{md}");
+        assert_eq!(json["inputs"]["gains_dir"], "gains");
+        let smbc = &json["inputs"]["gains"]["PSO-SMBC"];
+        assert_eq!(smbc["file"], "gains/smbc_bench.toml");
+        assert_eq!(smbc["values"]["algorithm"], "smbc");
+        assert_eq!(smbc["values"]["k1"], 1.5);
     }
 
     /// [`comparison`] with PSO-SMBC's sine run failed as `run` records it: the verdict,

@@ -83,6 +83,22 @@ fn paper_writes_markdown_and_json_with_all_entries() {
     }
     assert_eq!(n, 12);
     assert!(json["claims"].as_array().unwrap().len() >= 10);
+    // The gains each contender ran with, as read from the gains directory.
+    for (label, file) in [
+        ("PID", "pid_bench.toml"),
+        ("PSO-SMBC", "smbc_bench.toml"),
+        ("PSO-NNDO-SMBC", "nndo_smbc_bench.toml"),
+    ] {
+        let path = ws.join("fixtures/gains").join(file);
+        let table: toml::Table = std::fs::read_to_string(&path).unwrap().parse().unwrap();
+        let recorded = &json["inputs"]["gains"][label];
+        assert_eq!(recorded["file"], path.to_str().unwrap(), "{label}");
+        assert_eq!(
+            recorded["values"],
+            serde_json::to_value(&table).unwrap(),
+            "{label}"
+        );
+    }
     let md = std::fs::read_to_string(out.join("comparison.md")).unwrap();
     for title in [
         "step, extending",
