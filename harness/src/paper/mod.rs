@@ -588,8 +588,8 @@ pub fn markdown(c: &Comparison) -> String {
         );
         for &m in Metric::for_case(case) {
             let p: Vec<Option<f64>> = (0..3).map(|k| paper_value(case, m, k)).collect();
-            let v: Vec<Option<f64>> = (0..3).map(|k| c.entry(ci, k).value(m)).collect();
             let e: Vec<&Entry> = (0..3).map(|k| c.entry(ci, k)).collect();
+            let v: Vec<Option<f64>> = e.iter().map(|e| e.value(m)).collect();
             let _ = writeln!(
                 s,
                 "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
