@@ -44,7 +44,8 @@ pub struct Args {
     /// Iterations (K_max).
     #[arg(long, default_value_t = 100)]
     pub iterations: usize,
-    /// Search range `LO..HI` of every parameter, or `NAME=LO..HI` for one (repeatable).
+    /// Search range `LO..HI` of every parameter, or `NAME=LO..HI` for one (repeatable);
+    /// `:log` after it (`ki=1..1e6:log`, LO > 0) searches the parameter's logarithm.
     #[arg(long, value_name = "RANGE", default_value = "1..1000")]
     pub range: Vec<String>,
     /// PSO seed.
@@ -70,7 +71,7 @@ pub struct Args {
 
 /// Parses the `--range` list against the tuned names.
 fn ranges(specs: &[String], names: &[String]) -> CliResult<Vec<ParamRange>> {
-    let mut default = (1.0, 1000.0);
+    let mut default = (1.0, 1000.0, tune::Scale::Linear);
     let mut per_name = Vec::new();
     for s in specs {
         match s.split_once('=') {
@@ -94,7 +95,7 @@ fn ranges(specs: &[String], names: &[String]) -> CliResult<Vec<ParamRange>> {
     Ok(names
         .iter()
         .map(|n| {
-            let (lower, upper) = per_name
+            let (lower, upper, scale) = per_name
                 .iter()
                 .rev()
                 .find(|(m, _)| m == n)
@@ -103,6 +104,7 @@ fn ranges(specs: &[String], names: &[String]) -> CliResult<Vec<ParamRange>> {
                 name: n.clone(),
                 lower,
                 upper,
+                scale,
             }
         })
         .collect())

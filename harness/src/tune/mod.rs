@@ -340,11 +340,77 @@ pub struct ParamRange {
     pub lower: f64,
     /// Upper bound.
     pub upper: f64,
+    /// How the swarm moves between the bounds.
+    pub scale: Scale,
 }
 
-/// Parses `LO..HI` (e.g. `1..1000`): finite, `0 <= LO < HI` (gains are non-negative).
-pub fn parse_range(text: &str) -> Result<(f64, f64), String> {
-    let (lo, hi) = text
+/// The coordinate the swarm flies in for one parameter.
+///
+/// The paper searches its gains on a linear `1..1000`. A gain whose useful values span
+/// decades (an integral gain in 1/s^2 beside proportional ones in 1/s, an adaptation rate)
+/// is better searched in its logarithm: on a linear `1..1e6` the first iteration's random
+/// particles sit above 1e5 nine times in ten and the swarm never sees the lower decades.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scale {
+    /// The value itself (the paper's).
+    Linear,
+    /// `ln(value)`: each decade of the range gets the same share of the search (`LO > 0`).
+    Log,
+}
+
+impl ParamRange {
+    /// The search-space bounds `(lo, hi)` of this parameter.
+    pub fn search_bounds(&self) -> (f64, f64) {
+        (self.to_search(self.lower), self.to_search(self.upper))
+    }
+
+    /// A value's search-space coordinate.
+    pub fn to_search(&self, value: f64) -> f64 {
+        match self.scale {
+            Scale::Linear => value,
+            Scale::Log => value.ln(),
+        }
+    }
+
+    /// The value at a search-space coordinate; a log coordinate on or past a bound gives
+    /// the bound itself (`exp(ln x)` rounds by an ulp, and a swarm on the wall must
+    /// evaluate the wall's value).
+    pub fn to_value(&self, z: f64) -> f64 {
+        match self.scale {
+            Scale::Linear => z,
+            Scale::Log => {
+                let (lo, hi) = self.search_bounds();
+                if z <= lo {
+                    self.lower
+                } else if z >= hi {
+                    self.upper
+                } else {
+                    z.exp()
+                }
+            }
+        }
+    }
+}
+
+/// The values of a swarm position (search coordinates, one per parameter).
+fn values_at(params: &[ParamRange], z: &[f64]) -> Vec<f64> {
+    params.iter().zip(z).map(|(p, &z)| p.to_value(z)).collect()
+}
+
+/// Parses `LO..HI` (e.g. `1..1000`; finite, `0 <= LO < HI`: gains are non-negative) with
+/// an optional `:log` (`1..1e6:log`, then `LO > 0`): the bounds and the [`Scale`].
+pub fn parse_range(text: &str) -> Result<(f64, f64, Scale), String> {
+    let (bounds, scale) = match text.trim().rsplit_once(':') {
+        Some((b, "log")) => (b, Scale::Log),
+        Some((_, other)) => {
+            return Err(format!(
+                "`{text}`: unknown scale `{other}` (the only one is `log`: LO..HI:log)"
+            ));
+        }
+        None => (text, Scale::Linear),
+    };
+    let (lo, hi) = bounds
         .split_once("..")
         .ok_or_else(|| format!("`{text}`: expected LO..HI, e.g. 1..1000"))?;
     let num = |s: &str| {
@@ -365,7 +431,12 @@ pub fn parse_range(text: &str) -> Result<(f64, f64), String> {
             "`{text}`: the lower bound {lo} is negative; gains must be >= 0"
         ));
     }
-    Ok((lo, hi))
+    if scale == Scale::Log && lo <= 0.0 {
+        return Err(format!(
+            "`{text}`: a log range needs a lower bound above 0, got {lo}"
+        ));
+    }
+    Ok((lo, hi, scale))
 }
 
 /// Everything a tuning needs.
@@ -888,8 +959,8 @@ fn checked<'a>(
     let config = PsoConfig {
         particles: spec.particles,
         iterations: spec.iterations,
-        lower: spec.params.iter().map(|p| p.lower).collect(),
-        upper: spec.params.iter().map(|p| p.upper).collect(),
+        lower: spec.params.iter().map(|p| p.search_bounds().0).collect(),
+        upper: spec.params.iter().map(|p| p.search_bounds().1).collect(),
         ..PsoConfig::paper(names.len(), spec.seed)
     };
     let pso = Pso::new(config)?;
@@ -970,7 +1041,7 @@ pub fn tune(
             let (i, k) = (j / n, j % n);
             let dir = evals_dir.join(format!("i{iteration:03}-p{i:02}"));
             let case_dir = evaluator.case_dir(&dir, k);
-            let r = evaluator.run_case(&case_dir, k, &swarm[i]);
+            let r = evaluator.run_case(&case_dir, k, &values_at(&spec.params, &swarm[i]));
             if !spec.keep_runs {
                 let _ = std::fs::remove_dir_all(&case_dir);
                 // Succeeds once the particle's last run is gone.
@@ -1011,11 +1082,12 @@ pub fn tune(
             deadline_misses: 0,
             best_values: Vec::new(),
         };
-        for (i, values) in swarm.iter().enumerate() {
+        for (i, z) in swarm.iter().enumerate() {
             let particle: Vec<_> = runs.by_ref().take(n).collect();
             match particle.into_iter().collect::<Result<Vec<CaseResult>, _>>() {
                 Ok(cases) => {
-                    let e = Evaluation::new(Some(iteration), i, values.clone(), cases, &objective);
+                    let values = values_at(&spec.params, z);
+                    let e = Evaluation::new(Some(iteration), i, values, cases, &objective);
                     fitness.push(e.fitness);
                     stats.mean_fitness += e.fitness / swarm.len() as f64;
                     stats.iteration_best_fitness = stats.iteration_best_fitness.min(e.fitness);
@@ -1044,12 +1116,13 @@ pub fn tune(
     // Every evaluation's fitness is finite (a failed run scores the finite penalty), so
     // the first iteration sets the best.
     let best = evaluations[gbest.2.expect("a completed iteration sets the best")].clone();
-    let best_gains = spec.template.with(&names, &result.best_position)?;
+    let best_values = values_at(&spec.params, &result.best_position);
+    let best_gains = spec.template.with(&names, &best_values)?;
     Ok(TuneOutcome {
         params: spec.params.clone(),
         objective,
         start,
-        best_values: result.best_position,
+        best_values,
         best_fitness: result.best_fitness,
         best,
         best_gains,
@@ -1171,7 +1244,15 @@ pub fn write_outputs(spec: &TuneSpec, o: &TuneOutcome) -> Result<(), TuneError> 
         ),
     };
     for p in &o.params {
-        let _ = writeln!(header, "# {} searched in {}..{}", p.name, p.lower, p.upper);
+        let scale = match p.scale {
+            Scale::Linear => "",
+            Scale::Log => " (log scale)",
+        };
+        let _ = writeln!(
+            header,
+            "# {} searched in {}..{}{scale}",
+            p.name, p.lower, p.upper
+        );
     }
     let path = dir.join(files::BEST_GAINS);
     std::fs::write(&path, header + &o.best_gains.to_toml_string()).map_err(io_err(&path))?;
@@ -1314,10 +1395,69 @@ fn write_plot(spec: &TuneSpec, o: &TuneOutcome) -> Result<(), TuneError> {
 mod tests {
     use super::*;
 
+    /// The paper's swarm (6 x 100) on one parameter in `1..1e6`, minimising the squared
+    /// decades from `best`: the best value it reports.
+    fn swarm_best(scale: Scale, best: f64) -> f64 {
+        let p = ParamRange {
+            name: "ki".into(),
+            lower: 1.0,
+            upper: 1e6,
+            scale,
+        };
+        let (lo, hi) = p.search_bounds();
+        let pso = Pso::new(PsoConfig {
+            lower: vec![lo],
+            upper: vec![hi],
+            ..PsoConfig::paper(1, 3)
+        })
+        .unwrap();
+        let params = [p];
+        let r = pso
+            .minimize(|swarm| {
+                swarm
+                    .iter()
+                    .map(|z| (values_at(&params, z)[0] / best).log10().powi(2))
+                    .collect()
+            })
+            .unwrap();
+        values_at(&params, &r.best_position)[0]
+    }
+
+    #[test]
+    fn log_scale_finds_a_minimum_in_the_lowest_decades() {
+        // 30 sits in the second of six decades: a log search finds it within 1 %.
+        let log = swarm_best(Scale::Log, 30.0);
+        assert!((log / 30.0 - 1.0).abs() < 0.01, "{log}");
+        // Every coordinate maps back inside the range, and the bounds onto themselves.
+        let p = ParamRange {
+            name: "ki".into(),
+            lower: 1.0,
+            upper: 1e6,
+            scale: Scale::Log,
+        };
+        let (lo, hi) = p.search_bounds();
+        assert_eq!((p.to_value(lo), p.to_value(hi)), (1.0, 1e6));
+        assert_eq!(p.to_value(hi + 1.0), 1e6);
+        assert!((p.to_value(p.to_search(1234.5)) - 1234.5).abs() < 1e-9);
+        // A linear range leaves the coordinate alone.
+        let lin = ParamRange {
+            scale: Scale::Linear,
+            ..p
+        };
+        assert_eq!(lin.to_value(lin.to_search(1234.5)), 1234.5);
+    }
+
     #[test]
     fn ranges_parse_and_refuse() {
-        assert_eq!(parse_range("1..1000"), Ok((1.0, 1000.0)));
-        assert_eq!(parse_range(" 0 .. 2.5"), Ok((0.0, 2.5)));
+        assert_eq!(parse_range("1..1000"), Ok((1.0, 1000.0, Scale::Linear)));
+        assert_eq!(parse_range(" 0 .. 2.5"), Ok((0.0, 2.5, Scale::Linear)));
+        assert_eq!(parse_range("1..1e6:log"), Ok((1.0, 1e6, Scale::Log)));
+        assert!(parse_range("0..1e6:log").unwrap_err().contains("above 0"));
+        assert!(
+            parse_range("1..10:ln")
+                .unwrap_err()
+                .contains("unknown scale `ln`")
+        );
         assert!(
             parse_range("1000..1")
                 .unwrap_err()

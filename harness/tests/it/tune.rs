@@ -126,6 +126,55 @@ fn tune_is_reproducible_by_seed() {
 }
 
 #[test]
+fn a_log_range_searches_every_decade_and_reports_the_gains_themselves() {
+    ensure_bench_controller();
+    let dir = tempfile::tempdir().unwrap();
+    let gains = write_gains(dir.path(), SLOW_SMBC);
+    let out = dir.path().join("out");
+    let d = tune(
+        &gains,
+        &out,
+        &[
+            "--particles",
+            "4",
+            "--iterations",
+            "2",
+            "--seed",
+            "5",
+            "--range",
+            "k2=1..1000",
+            "--range",
+            "k1=1..1e6:log",
+        ],
+    );
+    d.assert_code(0);
+    let s = summary(&out);
+    assert_eq!(s["params"][0]["scale"], "log");
+    assert_eq!(s["params"][1]["scale"], "linear");
+    // The values run and recorded are gains inside the range, not their logarithms; the
+    // first iteration's four particles, uniform in ln k1 over six decades, are not all in
+    // the top one (with a linear range each would be with probability 0.9).
+    let (header, rows) = evaluations(&out);
+    let k1 = header.iter().position(|h| h == "k1").unwrap();
+    let first: Vec<f64> = rows
+        .iter()
+        .filter(|r| r[0] == "0")
+        .map(|r| r[k1].parse().unwrap())
+        .collect();
+    assert_eq!(first.len(), 4);
+    assert!(first.iter().all(|v| (1.0..=1e6).contains(v)), "{first:?}");
+    assert!(first.iter().any(|v| *v < 1e5), "{first:?}");
+    let text = std::fs::read_to_string(out.join("best_gains.toml")).unwrap();
+    assert!(
+        text.contains("# k1 searched in 1..1000000 (log scale)"),
+        "{text}"
+    );
+    let g =
+        controllers::Gains::from_toml_str_for(controllers::Algorithm::Smbc, &text, "best").unwrap();
+    assert_eq!(g.get("k1").unwrap(), s["best_values"][0].as_f64().unwrap());
+}
+
+#[test]
 fn bad_input_exits_2_with_a_clear_message() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
@@ -158,6 +207,11 @@ fn bad_input_exits_2_with_a_clear_message() {
         "`k2` = NaN: must be a finite number",
     );
     check(SLOW_SMBC, &["--range", "kp=1..10"], "not a tuned parameter");
+    check(
+        SLOW_SMBC,
+        &["--range", "k1=0..10:log"],
+        "a log range needs a lower bound above 0",
+    );
     // A generic controller's table: the parameters must be named and present.
     check("kp = 1.0\n", &[], "--params");
     check("kp = 1.0\n", &["--params", "ki"], "`ki`: missing");
