@@ -956,11 +956,12 @@ fn checked<'a>(
         .iter()
         .map(|n| spec.template.get(n))
         .collect::<Result<Vec<f64>, _>>()?;
+    let (lower, upper) = spec.params.iter().map(ParamRange::search_bounds).unzip();
     let config = PsoConfig {
         particles: spec.particles,
         iterations: spec.iterations,
-        lower: spec.params.iter().map(|p| p.search_bounds().0).collect(),
-        upper: spec.params.iter().map(|p| p.search_bounds().1).collect(),
+        lower,
+        upper,
         ..PsoConfig::paper(names.len(), spec.seed)
     };
     let pso = Pso::new(config)?;

@@ -82,9 +82,7 @@ fn tune_smbc_improves_itae_and_writes_its_outputs() {
     assert_eq!(summary["evaluations"], 9);
 
     // The best gains load as SMBC gains and are the ones reported.
-    let text = std::fs::read_to_string(out.join("best_gains.toml")).unwrap();
-    let g =
-        controllers::Gains::from_toml_str_for(controllers::Algorithm::Smbc, &text, "best").unwrap();
+    let (_, g) = best_smbc_gains(&out);
     let best_values = summary["best_values"].as_array().unwrap();
     assert_eq!(g.get("k1").unwrap(), best_values[0].as_f64().unwrap());
     assert_eq!(g.get("k2").unwrap(), best_values[1].as_f64().unwrap());
@@ -164,13 +162,11 @@ fn a_log_range_searches_every_decade_and_reports_the_gains_themselves() {
     assert_eq!(first.len(), 4);
     assert!(first.iter().all(|v| (1.0..=1e6).contains(v)), "{first:?}");
     assert!(first.iter().any(|v| *v < 1e5), "{first:?}");
-    let text = std::fs::read_to_string(out.join("best_gains.toml")).unwrap();
+    let (text, g) = best_smbc_gains(&out);
     assert!(
         text.contains("# k1 searched in 1..1000000 (log scale)"),
         "{text}"
     );
-    let g =
-        controllers::Gains::from_toml_str_for(controllers::Algorithm::Smbc, &text, "best").unwrap();
     assert_eq!(g.get("k1").unwrap(), s["best_values"][0].as_f64().unwrap());
 }
 
@@ -215,6 +211,14 @@ fn bad_input_exits_2_with_a_clear_message() {
     // A generic controller's table: the parameters must be named and present.
     check("kp = 1.0\n", &[], "--params");
     check("kp = 1.0\n", &["--params", "ki"], "`ki`: missing");
+}
+
+/// `OUT/best_gains.toml`: its text, loaded as SMBC gains (which it must be).
+fn best_smbc_gains(out: &Path) -> (String, controllers::Gains) {
+    let text = std::fs::read_to_string(out.join("best_gains.toml")).unwrap();
+    let g =
+        controllers::Gains::from_toml_str_for(controllers::Algorithm::Smbc, &text, "best").unwrap();
+    (text, g)
 }
 
 /// `OUT/tune.json`.
