@@ -25,6 +25,7 @@
 //! pressure_filter_hz = 20.0  # Hz, low-pass on the pressures; absent = unfiltered (crate::smbc)
 //! velocity_filter_hz = 20.0  # Hz, low-pass on the velocity; absent = unfiltered
 //! load_feedforward = false   # true: x3 from the pressures and the measured load force
+//! model_forces = false       # true: x3 also less the model's B x2 + G (crate::smbc)
 //! g3_floor_fraction = 0.05
 //! output_limit = 10.0
 //!
@@ -540,6 +541,7 @@ impl Gains {
             pressure_filter_hz: r.number("pressure_filter_hz")?,
             velocity_filter_hz: r.number("velocity_filter_hz")?,
             load_feedforward: r.boolean("load_feedforward")?.unwrap_or(d.load_feedforward),
+            model_forces: r.boolean("model_forces")?.unwrap_or(d.model_forces),
             g3_floor_fraction: r
                 .number("g3_floor_fraction")?
                 .unwrap_or(d.g3_floor_fraction),
@@ -655,8 +657,13 @@ impl Gains {
                 t.insert("boundary_layer".into(), phi.into());
             }
             t.insert("start".into(), p.start.name().into());
-            if p.load_feedforward {
-                t.insert("load_feedforward".into(), true.into());
+            for (k, on) in [
+                ("load_feedforward", p.load_feedforward),
+                ("model_forces", p.model_forces),
+            ] {
+                if on {
+                    t.insert(k.into(), true.into());
+                }
             }
             for (k, fc) in [
                 ("pressure_filter_hz", p.pressure_filter_hz),
@@ -765,7 +772,7 @@ mod tests {
     }
 
     #[test]
-    fn start_filters_and_load_feedforward_are_read_checked_and_written_back() {
+    fn start_filters_load_feedforward_and_model_forces_are_read_checked_and_written_back() {
         let text = format!(
             "algorithm = \"smbc\"\n{SMBC}start = \"bumpless\"\npressure_filter_hz = 5.0\nvelocity_filter_hz = 15.0\n"
         );
@@ -782,12 +789,19 @@ mod tests {
             !p.load_feedforward,
             "absent: x3 from the pressures alone, as before"
         );
-        let lf = format!("algorithm = \"nndo-smbc\"\n{SMBC}load_feedforward = true\n");
+        assert!(
+            !p.model_forces,
+            "absent: friction and weight in d, as before"
+        );
+        let lf = format!(
+            "algorithm = \"nndo-smbc\"\n{SMBC}load_feedforward = true\nmodel_forces = true\n[model]\nweight = 500.0\n"
+        );
         let g = Gains::from_toml_str(&lf, "g.toml").unwrap();
         let Gains::NndoSmbc(p) = &g else {
             panic!("{g:?}")
         };
-        assert!(p.smbc.load_feedforward);
+        assert!(p.smbc.load_feedforward && p.smbc.model_forces);
+        assert_eq!(p.smbc.model.weight, 500.0);
         assert_eq!(Gains::from_toml_str(&g.to_toml_string(), "b").unwrap(), g);
         for (bad, field) in [
             ("start = \"warm\"\n", "start"),
@@ -795,6 +809,8 @@ mod tests {
             ("pressure_filter_hz = nan\n", "pressure_filter_hz"),
             ("velocity_filter_hz = 0.0\n", "velocity_filter_hz"),
             ("load_feedforward = 1\n", "load_feedforward"),
+            ("model_forces = \"yes\"\n", "model_forces"),
+            ("[model]\nweight = inf\n", "model.weight"),
         ] {
             let text = format!("algorithm = \"nndo-smbc\"\n{SMBC}{bad}");
             let e = Gains::from_toml_str(&text, "g.toml").unwrap_err();

@@ -46,7 +46,8 @@
 //! | `dead_volume_rod` | 1.5e-4 | m^3 | rod-side dead volume; `V02 = this + A2 stroke` |
 //! | `bulk_modulus` | 1.7e9 | Pa | Table 1 |
 //! | `moving_mass` | 833 | kg | effective mass reflected to the rod, chosen by the plant team so the hydraulic mode is the paper's identified 33.5 Hz (G2, paper.md section 8); Table 1's 40 kg is the rod alone |
-//! | `viscous_friction` | 9000 | N s/m | plant team's choice for G2's damping; not in `f` (paper: friction is part of `d`), used by [`PlantModel::hydraulic_mode`] |
+//! | `viscous_friction` | 9000 | N s/m | `B`: plant team's choice for G2's damping; used by [`PlantModel::hydraulic_mode`], and in `x3` and `f` only with `model_forces` (`crate::smbc`; otherwise friction is part of `d`) |
+//! | `weight` | 981 | N | `G` along the rod, + pushes the rod in: the plant team's estimate (100 kg); in `x3` only with `model_forces` |
 //! | `leakage` | 2e-14 | m^3/(s Pa) | `Ct`, plant team's estimate (0.012 L/min at 10 MPa) |
 //! | `kq` | 2.38886e-5 | m^2/(s sqrt(Pa)) | Table 1's 85 L/min at full opening and 10 MPa per edge: `85/60000 / (k_i 10 V sqrt(1e7))` |
 //! | `k_i` | 1.87532e-3 | m/V | spool travel per volt: 30 mA/V amplifier (Table 1) x 0.06251 m/A (G1's DC gain 22.21/355.3) |
@@ -58,7 +59,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::gains::{GainsError, check_non_negative, check_positive};
+use crate::gains::{GainsError, check_finite, check_non_negative, check_positive};
 
 /// Which orifice branch of the valve model is active: `s(u)` in the paper.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -100,8 +101,12 @@ pub struct PlantModel {
     pub bulk_modulus: f64,
     /// Effective moving mass `m`, kg.
     pub moving_mass: f64,
-    /// Viscous friction `B`, N s/m (only for [`PlantModel::hydraulic_mode`]).
+    /// Viscous friction `B`, N s/m ([`PlantModel::hydraulic_mode`], and
+    /// [`PlantModel::modelled_force`]).
     pub viscous_friction: f64,
+    /// Weight `G` along the rod, N, positive pushing the rod in
+    /// ([`PlantModel::modelled_force`]).
+    pub weight: f64,
     /// Internal leakage coefficient `Ct`, m^3/(s Pa).
     pub leakage: f64,
     /// Orifice flow coefficient `kq = Cd w sqrt(2/rho)`, m^2/(s sqrt(Pa)).
@@ -126,6 +131,7 @@ impl Default for PlantModel {
             bulk_modulus: 1.7e9,
             moving_mass: 833.0,
             viscous_friction: 9000.0,
+            weight: 981.0,
             leakage: 2e-14,
             kq: (85.0 / 60_000.0) / (k_i * 10.0 * 1e7f64.sqrt()),
             k_i,
@@ -181,6 +187,7 @@ impl PlantModel {
         check_positive("model.bulk_modulus", self.bulk_modulus)?;
         check_positive("model.moving_mass", self.moving_mass)?;
         check_non_negative("model.viscous_friction", self.viscous_friction)?;
+        check_finite("model.weight", self.weight)?;
         check_non_negative("model.leakage", self.leakage)?;
         check_positive("model.kq", self.kq)?;
         check_positive("model.k_i", self.k_i)?;
@@ -225,6 +232,13 @@ impl PlantModel {
     /// Hydraulic acceleration `x3 = (A1 P1 - A2 P2)/m`, m/s^2.
     pub fn x3(&self, p1: f64, p2: f64) -> f64 {
         (self.a1() * p1 - self.a2() * p2) / self.moving_mass
+    }
+
+    /// The rod forces the paper's velocity equation models besides the pressures and the
+    /// external load, `B x2 + G` (N, positive pushing the rod in): `x2' = (A1 P1 - A2 P2 -
+    /// B x2 - F_L - G)/m` (`shared/paper.md` section 3).
+    pub fn modelled_force(&self, x2: f64) -> f64 {
+        self.viscous_friction * x2 + self.weight
     }
 
     /// Input gain `g3(x, P1, P2, s(u))`, m/s^3 per V; always `>= 0`, 0 only when the active

@@ -100,6 +100,20 @@
 //! the acceleration). `hil paper`'s cases put the cell at the load; docs/paper.md, "The
 //! measured load in x3", has the figures.
 //!
+//! # Modelled friction and weight (optional, `model_forces = true`; default off)
+//!
+//! The rest of the paper's velocity equation: with `model_forces` the law takes
+//! `x3 = (A1 P1 - A2 P2 - B x2 - G [- F_L])/m`, the viscous friction `B` and weight `G` of
+//! the model it is configured with ([`PlantModel::modelled_force`]), so that `x2' = x3`
+//! holds up to what the model does not know (Coulomb friction, the mass error, and the
+//! load unless `load_feedforward`). Differentiated along the chain, `x3' = (A1 P1' -
+//! A2 P2')/m - (B/m) x2' = g3 u + f - (B/m) x3`: the drift `f` gains `-(B/m) x3` (the load
+//! cell's rate `F_L'/m` stays in `d`). Why: every force on the rod that `x3` leaves out
+//! biases `a1''` by `-k1 F/m` (see "Integral action"); on bench_cylinder the weight alone is
+//! 981 N of the 1871 N the paper's ramp lags against (docs/paper.md). This is only as good
+//! as `B` and `G`: a wrong weight is a constant mismatch again, for the integral or an
+//! observer.
+//!
 //! # Measurement low-pass (optional, `pressure_filter_hz`, `velocity_filter_hz`; default
 //! none = the paper's)
 //!
@@ -182,6 +196,11 @@ pub struct SmbcParams {
     /// (see the [module docs](self), "Measured load"); `false` = `x3` from the pressures
     /// alone.
     pub load_feedforward: bool,
+    /// Whether `x3` also subtracts the model's viscous friction and weight, `x3 = (A1 P1 -
+    /// A2 P2 - B x2 - G)/m`, with `f` extended to match (see the [module docs](self),
+    /// "Modelled friction and weight"); `false` = the paper's digest, friction and weight
+    /// in `d`.
+    pub model_forces: bool,
     /// Boundary-layer width `phi`, m/s^2; `None` = the paper's `sgn(s)`.
     pub boundary_layer: Option<f64>,
     /// The `g3` floor as a fraction of [`PlantModel::g3_nominal`].
@@ -206,6 +225,7 @@ impl Default for SmbcParams {
             pressure_filter_hz: None,
             velocity_filter_hz: None,
             load_feedforward: false,
+            model_forces: false,
             boundary_layer: None,
             g3_floor_fraction: 0.05,
             output_limit: VOLTS_MAX,
@@ -567,10 +587,16 @@ impl Smbc {
             .params
             .model
             .terms(m.position, m.velocity, m.p_cap, m.p_rod);
+        let model = &self.params.model;
         if self.params.load_feedforward {
             // x3 is then the model's acceleration, load included: the observer and the
             // law see the same chain.
-            terms.x3 -= m.load_force / self.params.model.moving_mass;
+            terms.x3 -= m.load_force / model.moving_mass;
+        }
+        if self.params.model_forces {
+            terms.x3 -= model.modelled_force(m.velocity) / model.moving_mass;
+            // d/dt of -B x2/m along x2' = x3.
+            terms.f -= model.viscous_friction / model.moving_mass * terms.x3;
         }
         (
             ChainState {
@@ -922,16 +948,21 @@ pub(crate) mod tests {
         }
     }
 
-    #[test]
-    fn load_feedforward_takes_the_measured_load_out_of_x3() {
-        // x3 = (A1 P1 - A2 P2)/m - F_L/m, by hand; g3 and f do not depend on the load.
-        let m = Measurement {
+    /// Mid-stroke, extending slowly, 2.5 kN on the load cell: the measured-`x3` tests' sample.
+    fn moving_under_load() -> Measurement {
+        Measurement {
             position: 0.2,
             velocity: 0.01,
             p_cap: 8e6,
             p_rod: 6e6,
             load_force: 2500.0,
-        };
+        }
+    }
+
+    #[test]
+    fn load_feedforward_takes_the_measured_load_out_of_x3() {
+        // x3 = (A1 P1 - A2 P2)/m - F_L/m, by hand; g3 and f do not depend on the load.
+        let m = moving_under_load();
         let plain = Smbc::new(SmbcParams::default()).unwrap();
         let fed = Smbc::new(SmbcParams {
             load_feedforward: true,
@@ -962,6 +993,75 @@ pub(crate) mod tests {
             ..m
         };
         assert!(!nan.is_finite(), "a NaN load is refused like any NaN input");
+    }
+
+    #[test]
+    fn model_forces_take_the_viscous_friction_and_weight_out_of_x3_and_into_f() {
+        // By hand: x3 = (A1 P1 - A2 P2 - B x2 - G - F_L)/m, f = f_hyd - (B/m) x3; g3 as is.
+        let m = moving_under_load();
+        let plain = Smbc::new(SmbcParams::default()).unwrap();
+        let forced = Smbc::new(SmbcParams {
+            load_feedforward: true,
+            model_forces: true,
+            ..SmbcParams::default()
+        })
+        .unwrap();
+        let model = PlantModel::default();
+        let (x_plain, t_plain) = plain.measure(&m);
+        let (x, t) = forced.measure(&m);
+        let hand = (model.a1() * 8e6 - model.a2() * 6e6 - 9000.0 * 0.01 - 981.0 - 2500.0) / 833.0;
+        assert!((x.x3 - hand).abs() < 1e-12 * hand.abs(), "{} {hand}", x.x3);
+        assert_eq!(t.x3, x.x3, "the observer sees the same x3 as the law");
+        let f_hand = t_plain.f - 9000.0 / 833.0 * hand;
+        assert!(
+            (t.f - f_hand).abs() < 1e-12 * f_hand.abs(),
+            "{} {f_hand}",
+            t.f
+        );
+        assert_eq!(
+            (t.g3_extend, t.g3_retract),
+            (t_plain.g3_extend, t_plain.g3_retract)
+        );
+        assert_eq!(x.x2, x_plain.x2);
+    }
+
+    #[test]
+    fn model_forces_hold_a_rod_at_rest_under_its_weight_with_no_command() {
+        // A rod at rest on its set-point, the chambers carrying exactly the weight:
+        // A1 P1 - A2 P2 = G. Without the modelled weight the law reads x3 = G/m =
+        // 1.18 m/s^2 as an acceleration and fights it: with e1 = e2 = 0, e3 = s = x3 and
+        // a2' = -(k1 + k2) x3, by hand u = -((c + k1 + k2 + h) x3 + eta + f)/g3 on the
+        // retracting branch, -0.49 V (f is the leakage term alone at rest). With it,
+        // x3 = 0 and only the leakage's drift is left (1e-4 V).
+        let model = PlantModel::default();
+        let p_rod = 5e6;
+        let p_cap = (model.weight + model.a2() * p_rod) / model.a1();
+        let m = Measurement {
+            position: 0.2,
+            velocity: 0.0,
+            p_cap,
+            p_rod,
+            load_force: 0.0,
+        };
+        let r = Reference::hold(0.2);
+        let volts = |model_forces| {
+            let mut smbc = Smbc::new(SmbcParams {
+                model_forces,
+                ..SmbcParams::default()
+            })
+            .unwrap();
+            smbc.update(0.002, &m, &r).volts
+        };
+        let (plain, forced) = (volts(false), volts(true));
+        let x3 = model.weight / model.moving_mass;
+        let f = model.f(0.2, 0.0, p_cap, p_rod);
+        let g3 = model.g3(0.2, p_cap, p_rod, FlowBranch::Retract);
+        let hand = -((1.0 + 456.0 + 158.0 + 150.0) * x3 + 4.0 + f) / g3;
+        assert!(
+            (plain - hand).abs() < 1e-9 * hand.abs(),
+            "{plain} V, by hand {hand} V"
+        );
+        assert!(forced.abs() < 1e-3, "{forced} V");
     }
 
     #[test]

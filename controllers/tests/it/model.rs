@@ -19,6 +19,7 @@ fn g3_and_f_by_hand() {
         bulk_modulus: 4.0,
         moving_mass: 2.0,
         viscous_friction: 0.0,
+        weight: 0.0,
         leakage: 0.25,
         kq: 1.0,
         k_i: 0.5,
