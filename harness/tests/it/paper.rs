@@ -1,5 +1,6 @@
 //! `hil paper` end to end, on shortened cases: both outputs, all 12 entries; a failed
-//! controller's runs are shown as failed, never as numbers.
+//! controller's runs are shown as failed, never as numbers. And at full length, the
+//! published model-forces comparison, figure by figure.
 
 use std::time::Duration;
 
@@ -250,4 +251,88 @@ fn paper_with_a_bad_gains_file_is_invalid_input_naming_file_and_field() {
         d.stderr
     );
     assert!(!out.join("runs").exists(), "no run started");
+}
+
+/// Pins the figures README.md and docs/paper.md publish for
+/// `hil paper --gains-dir fixtures/gains/four_cases_model_forces` (full-length cases; lockstep
+/// runs are bit-reproducible, in a debug build as in release): nine of the ten claims hold,
+/// the ramp's TV is the one that does not, and every figure of the published table reads as
+/// printed. A change to the plant, the laws or the gains that moves them fails here, not
+/// silently in the docs.
+#[test]
+fn the_model_forces_gains_hold_the_nine_documented_claims() {
+    ensure_bench_controller();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("paper");
+    let ws = workspace();
+    let gains = ws.join("fixtures/gains/four_cases_model_forces");
+    let d = run_paper(&out, &ws.join("fixtures/paper"), &gains, "10");
+    assert_eq!(d.code, Some(0), "{}\n{}", d.stdout, d.stderr);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("comparison.json")).unwrap())
+            .unwrap();
+    assert_eq!(json["claims_decided"], 10);
+    assert_eq!(json["claims_held"], 9);
+    let failing: Vec<&str> = json["claims"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["holds"] == false)
+        .map(|c| c["claim"].as_str().unwrap())
+        .collect();
+    assert_eq!(failing, ["ramp: PSO-NNDO-SMBC has the lowest input TV"]);
+    // (case, controller, metric, the figure as the README prints it)
+    let published = [
+        ("sine", "PID", "max_abs_error_mm", "8.07"),
+        ("sine", "PID", "mean_abs_error_mm", "4.503"),
+        ("sine", "PID", "std_error_mm", "2.308"),
+        ("sine", "PID", "input_total_variation", "53.9"),
+        ("sine", "PSO-SMBC", "max_abs_error_mm", "2.43"),
+        ("sine", "PSO-SMBC", "mean_abs_error_mm", "0.729"),
+        ("sine", "PSO-SMBC", "std_error_mm", "0.387"),
+        ("sine", "PSO-SMBC", "input_total_variation", "52.3"),
+        ("sine", "PSO-NNDO-SMBC", "max_abs_error_mm", "1.93"),
+        ("sine", "PSO-NNDO-SMBC", "mean_abs_error_mm", "0.600"),
+        ("sine", "PSO-NNDO-SMBC", "std_error_mm", "0.258"),
+        ("sine", "PSO-NNDO-SMBC", "input_total_variation", "52.2"),
+        ("ramp", "PID", "max_abs_error_mm", "0.596"),
+        ("ramp", "PID", "mean_abs_error_mm", "0.0478"),
+        ("ramp", "PID", "std_error_mm", "0.0664"),
+        ("ramp", "PID", "input_total_variation", "191"),
+        ("ramp", "PSO-SMBC", "max_abs_error_mm", "0.546"),
+        ("ramp", "PSO-SMBC", "mean_abs_error_mm", "0.0456"),
+        ("ramp", "PSO-SMBC", "std_error_mm", "0.0659"),
+        ("ramp", "PSO-SMBC", "input_total_variation", "177"),
+        ("ramp", "PSO-NNDO-SMBC", "max_abs_error_mm", "0.511"),
+        ("ramp", "PSO-NNDO-SMBC", "mean_abs_error_mm", "0.0386"),
+        ("ramp", "PSO-NNDO-SMBC", "std_error_mm", "0.0538"),
+        ("ramp", "PSO-NNDO-SMBC", "input_total_variation", "245"),
+        ("step_extend", "PID", "input_total_variation", "91"),
+        ("step_retract", "PID", "input_total_variation", "81"),
+        ("step_extend", "PSO-SMBC", "input_total_variation", "74"),
+        ("step_retract", "PSO-SMBC", "input_total_variation", "54"),
+        (
+            "step_extend",
+            "PSO-NNDO-SMBC",
+            "input_total_variation",
+            "56",
+        ),
+        (
+            "step_retract",
+            "PSO-NNDO-SMBC",
+            "input_total_variation",
+            "47",
+        ),
+    ];
+    for (case, law, metric, printed) in published {
+        let v = json["cases"][case]["controllers"][law][metric]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{case} {law} {metric}: {json}"));
+        let decimals = printed.split('.').nth(1).map_or(0, str::len);
+        assert_eq!(
+            format!("{v:.decimals$}"),
+            printed,
+            "{case} {law} {metric} = {v}"
+        );
+    }
 }
