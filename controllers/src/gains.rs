@@ -236,6 +236,25 @@ impl Algorithm {
         }
     }
 
+    /// The settings a tuner may vary ([`Gains::get`], [`Gains::set`]): the gains, and for
+    /// the sliding-mode laws their measurement filters' corners (Hz), which are as much a
+    /// part of the law's design as its gains (docs/paper.md).
+    pub fn tunable(self) -> &'static [&'static str] {
+        match self {
+            Self::Pid => &["kp", "ki", "kd"],
+            Self::Smbc | Self::NndoSmbc => &[
+                "c",
+                "h",
+                "eta",
+                "k1",
+                "k2",
+                "ki",
+                "pressure_filter_hz",
+                "velocity_filter_hz",
+            ],
+        }
+    }
+
     /// The paper's gains for this algorithm.
     pub fn paper_gains(self) -> Gains {
         match self {
@@ -561,9 +580,10 @@ impl Gains {
         })
     }
 
-    /// Reads one top-level gain by name (the names [`Gains::set`] accepts).
+    /// Reads one tunable setting by name ([`Algorithm::tunable`]: the names [`Gains::set`]
+    /// accepts). A measurement filter that is off has no value to start a search from, and
+    /// is an error saying so.
     pub fn get(&self, name: &str) -> Result<f64, GainsError> {
-        let algo = self.algorithm();
         let value = match self {
             Self::Pid(p) => match name {
                 "kp" => Some(p.kp),
@@ -578,21 +598,40 @@ impl Gains {
                 "k1" => Some(p.k1),
                 "k2" => Some(p.k2),
                 "ki" => Some(p.ki),
+                "pressure_filter_hz" | "velocity_filter_hz" => {
+                    let fc = if name == "pressure_filter_hz" {
+                        p.pressure_filter_hz
+                    } else {
+                        p.velocity_filter_hz
+                    };
+                    return fc.ok_or_else(|| GainsError::Field {
+                        source_name: String::new(),
+                        field: name.to_owned(),
+                        reason: "is off (absent) in these gains: set a start value to tune it"
+                            .into(),
+                    });
+                }
                 _ => None,
             },
         };
-        value.ok_or_else(|| GainsError::Field {
+        value.ok_or_else(|| self.not_tunable(name))
+    }
+
+    fn not_tunable(&self, name: &str) -> GainsError {
+        let algo = self.algorithm();
+        GainsError::Field {
             source_name: String::new(),
             field: name.to_owned(),
             reason: format!(
-                "not a gain of `{algo}` (valid: {})",
-                algo.required_gains().join(", ")
+                "not a tunable setting of `{algo}` (valid: {})",
+                algo.tunable().join(", ")
             ),
-        })
+        }
     }
 
-    /// Sets one top-level gain by name (what a tuner varies, e.g. `k1`); the result is
-    /// validated, and on an error the gains are left unchanged.
+    /// Sets one tunable setting by name (what a tuner varies, e.g. `k1`; a filter corner
+    /// turns that filter on); the result is validated, and on an error the gains are left
+    /// unchanged.
     pub fn set(&mut self, name: &str, value: f64) -> Result<(), GainsError> {
         let mut next = self.clone();
         next.set_unchecked_then_validate(name, value)?;
@@ -601,22 +640,14 @@ impl Gains {
     }
 
     fn set_unchecked_then_validate(&mut self, name: &str, value: f64) -> Result<(), GainsError> {
-        let unknown = |a: Algorithm| GainsError::Field {
-            source_name: String::new(),
-            field: name.to_owned(),
-            reason: format!(
-                "not a gain of `{a}` (valid: {})",
-                a.required_gains().join(", ")
-            ),
-        };
-        let algo = self.algorithm();
+        let unknown = self.not_tunable(name);
         match self {
             Self::Pid(p) => {
                 match name {
                     "kp" => p.kp = value,
                     "ki" => p.ki = value,
                     "kd" => p.kd = value,
-                    _ => return Err(unknown(algo)),
+                    _ => return Err(unknown),
                 }
                 p.validate()
             }
@@ -628,7 +659,9 @@ impl Gains {
                     "k1" => p.k1 = value,
                     "k2" => p.k2 = value,
                     "ki" => p.ki = value,
-                    _ => return Err(unknown(algo)),
+                    "pressure_filter_hz" => p.pressure_filter_hz = Some(value),
+                    "velocity_filter_hz" => p.velocity_filter_hz = Some(value),
+                    _ => return Err(unknown),
                 }
                 p.validate()
             }
@@ -769,6 +802,35 @@ mod tests {
         assert!(g.set("ki", f64::NAN).is_err());
         g.set("ki", 5.0).unwrap();
         assert_eq!(g.get("ki").unwrap(), 5.0);
+    }
+
+    #[test]
+    fn filter_corners_are_tunable_once_they_are_on() {
+        let mut g =
+            Gains::from_toml_str(&format!("algorithm = \"nndo-smbc\"\n{SMBC}"), "g").unwrap();
+        let off = g.get("velocity_filter_hz").unwrap_err();
+        assert_eq!(off.field(), Some("velocity_filter_hz"));
+        assert!(off.to_string().contains("is off"), "{off}");
+        g.set("velocity_filter_hz", 12.0).unwrap();
+        assert_eq!(g.get("velocity_filter_hz").unwrap(), 12.0);
+        let Gains::NndoSmbc(p) = &g else { panic!() };
+        assert_eq!(p.smbc.velocity_filter_hz, Some(12.0));
+        assert!(g.set("pressure_filter_hz", 0.0).is_err(), "validated: > 0");
+        assert!(
+            g.get("pressure_filter_hz").is_err(),
+            "a refused set leaves the gains as they were"
+        );
+        let unknown = g.get("k3").unwrap_err().to_string();
+        assert!(
+            unknown
+                .contains("valid: c, h, eta, k1, k2, ki, pressure_filter_hz, velocity_filter_hz"),
+            "{unknown}"
+        );
+        let mut pid = Algorithm::Pid.paper_gains();
+        assert_eq!(
+            pid.set("velocity_filter_hz", 10.0).unwrap_err().field(),
+            Some("velocity_filter_hz")
+        );
     }
 
     #[test]

@@ -186,7 +186,12 @@ fn bad_input_exits_2_with_a_clear_message() {
     };
     check(SLOW_SMBC, &["--range", "1000..1"], "inverted range");
     check(SLOW_SMBC, &["--algo", "lqr"], "unknown algorithm `lqr`");
-    check(SLOW_SMBC, &["--params", "k1,kp"], "not a gain of `smbc`");
+    check(SLOW_SMBC, &["--params", "k1,kp"], "not a tunable setting of `smbc`");
+    check(
+        SLOW_SMBC,
+        &["--params", "k1,velocity_filter_hz"],
+        "`velocity_filter_hz`: is off (absent) in these gains",
+    );
     check(
         &SLOW_SMBC.replace("k2 = 5.0\n", ""),
         &[],
