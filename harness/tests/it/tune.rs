@@ -186,7 +186,11 @@ fn bad_input_exits_2_with_a_clear_message() {
     };
     check(SLOW_SMBC, &["--range", "1000..1"], "inverted range");
     check(SLOW_SMBC, &["--algo", "lqr"], "unknown algorithm `lqr`");
-    check(SLOW_SMBC, &["--params", "k1,kp"], "not a tunable setting of `smbc`");
+    check(
+        SLOW_SMBC,
+        &["--params", "k1,kp"],
+        "not a tunable setting of `smbc`",
+    );
     check(
         SLOW_SMBC,
         &["--params", "k1,velocity_filter_hz"],
