@@ -175,6 +175,27 @@ impl GainsError {
     }
 }
 
+/// The error for a name [`Algorithm::tunable`] does not list.
+fn not_tunable(algo: Algorithm, name: &str) -> GainsError {
+    GainsError::Field {
+        source_name: String::new(),
+        field: name.to_owned(),
+        reason: format!(
+            "not a tunable setting of `{algo}` (valid: {})",
+            algo.tunable().join(", ")
+        ),
+    }
+}
+
+/// A filter corner as a tuner's start value: an off filter has none.
+fn filter_corner(name: &str, fc: Option<f64>) -> Result<f64, GainsError> {
+    fc.ok_or_else(|| GainsError::Field {
+        source_name: String::new(),
+        field: name.to_owned(),
+        reason: "is off (absent) in these gains: set a start value to tune it".into(),
+    })
+}
+
 /// Error unless `v` is finite.
 pub(crate) fn check_finite(field: &str, v: f64) -> Result<(), GainsError> {
     if v.is_finite() {
@@ -598,35 +619,12 @@ impl Gains {
                 "k1" => Some(p.k1),
                 "k2" => Some(p.k2),
                 "ki" => Some(p.ki),
-                "pressure_filter_hz" | "velocity_filter_hz" => {
-                    let fc = if name == "pressure_filter_hz" {
-                        p.pressure_filter_hz
-                    } else {
-                        p.velocity_filter_hz
-                    };
-                    return fc.ok_or_else(|| GainsError::Field {
-                        source_name: String::new(),
-                        field: name.to_owned(),
-                        reason: "is off (absent) in these gains: set a start value to tune it"
-                            .into(),
-                    });
-                }
+                "pressure_filter_hz" => return filter_corner(name, p.pressure_filter_hz),
+                "velocity_filter_hz" => return filter_corner(name, p.velocity_filter_hz),
                 _ => None,
             },
         };
-        value.ok_or_else(|| self.not_tunable(name))
-    }
-
-    fn not_tunable(&self, name: &str) -> GainsError {
-        let algo = self.algorithm();
-        GainsError::Field {
-            source_name: String::new(),
-            field: name.to_owned(),
-            reason: format!(
-                "not a tunable setting of `{algo}` (valid: {})",
-                algo.tunable().join(", ")
-            ),
-        }
+        value.ok_or_else(|| not_tunable(self.algorithm(), name))
     }
 
     /// Sets one tunable setting by name (what a tuner varies, e.g. `k1`; a filter corner
@@ -640,14 +638,15 @@ impl Gains {
     }
 
     fn set_unchecked_then_validate(&mut self, name: &str, value: f64) -> Result<(), GainsError> {
-        let unknown = self.not_tunable(name);
+        let algo = self.algorithm();
+        let unknown = || Err(not_tunable(algo, name));
         match self {
             Self::Pid(p) => {
                 match name {
                     "kp" => p.kp = value,
                     "ki" => p.ki = value,
                     "kd" => p.kd = value,
-                    _ => return Err(unknown),
+                    _ => return unknown(),
                 }
                 p.validate()
             }
@@ -661,7 +660,7 @@ impl Gains {
                     "ki" => p.ki = value,
                     "pressure_filter_hz" => p.pressure_filter_hz = Some(value),
                     "velocity_filter_hz" => p.velocity_filter_hz = Some(value),
-                    _ => return Err(unknown),
+                    _ => return unknown(),
                 }
                 p.validate()
             }
