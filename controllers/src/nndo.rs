@@ -38,6 +38,17 @@
 //!   channel with `wn = 80 rad/s, zeta = 1` (`w = 160`, `lambda = 1224`;
 //!   `fixtures/gains/nndo_smbc_bench.toml`, docs/paper.md).
 //!
+//!   With measurement filters (`pressure_filter_hz` for `x3`, `velocity_filter_hz` for
+//!   `x2`; [`crate::filter`]) the observer compares the law's `x2` with the law's `x3`, so
+//!   its residual is `x2_f' - x3_f = H_v (x3 + D) - H_p x3` and, within its bandwidth,
+//!   `x3_f + D_hat = H_v x2'`: the corrected acceleration is the derivative of the velocity
+//!   the law sees, through the velocity's corner, not the pressures'. That keeps the law's
+//!   chain `x2' = x3` consistent, and it is why this law reacts to fast motion (the
+//!   ~30 Hz stick-slip of `hil paper`'s ramp) more than the same law without the observer.
+//!   The alternative, the observer's `x2` through the pressures' corner (residual
+//!   `H_p D`), was measured and not kept (docs/paper.md, "The paper's velocity equation
+//!   in x3").
+//!
 //! # Discretisation
 //!
 //! `tau` is propagated directly, by the exact solution of `tau' = -w tau + x3' - q` over one
