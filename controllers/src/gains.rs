@@ -187,6 +187,34 @@ fn not_tunable(algo: Algorithm, name: &str) -> GainsError {
     }
 }
 
+/// The tunable settings of the sliding-mode law ([`Algorithm::tunable`]).
+const SLIDING_MODE_TUNABLE: [&str; 8] = [
+    "c",
+    "h",
+    "eta",
+    "k1",
+    "k2",
+    "ki",
+    "pressure_filter_hz",
+    "velocity_filter_hz",
+];
+/// The observer's filter bandwidth `w` as a tunable setting.
+const OBSERVER_BANDWIDTH: &str = "observer.bandwidth";
+/// The observer's adaptation rate `lambda` as a tunable setting.
+const OBSERVER_ADAPTATION_RATE: &str = "observer.adaptation_rate";
+/// The law's settings, then the observer's two rates (named by their table, as in the
+/// gains file and its errors); the network's grid stays a design choice (crate::nndo).
+const NNDO_SMBC_TUNABLE: [&str; 10] = {
+    let mut all = [OBSERVER_BANDWIDTH; 10];
+    let mut i = 0;
+    while i < SLIDING_MODE_TUNABLE.len() {
+        all[i] = SLIDING_MODE_TUNABLE[i];
+        i += 1;
+    }
+    all[9] = OBSERVER_ADAPTATION_RATE;
+    all
+};
+
 /// A filter corner as a tuner's start value: an off filter has none.
 fn filter_corner(name: &str, fc: Option<f64>) -> Result<f64, GainsError> {
     fc.ok_or_else(|| GainsError::Field {
@@ -259,20 +287,14 @@ impl Algorithm {
 
     /// The settings a tuner may vary ([`Gains::get`], [`Gains::set`]): the gains, and for
     /// the sliding-mode laws their measurement filters' corners (Hz), which are as much a
-    /// part of the law's design as its gains (docs/paper.md).
+    /// part of the law's design as its gains (docs/paper.md); for NNDO-SMBC also the
+    /// observer's bandwidth `w` (rad/s) and adaptation rate `lambda`, two of the open
+    /// parameters the paper does not give.
     pub fn tunable(self) -> &'static [&'static str] {
         match self {
             Self::Pid => &["kp", "ki", "kd"],
-            Self::Smbc | Self::NndoSmbc => &[
-                "c",
-                "h",
-                "eta",
-                "k1",
-                "k2",
-                "ki",
-                "pressure_filter_hz",
-                "velocity_filter_hz",
-            ],
+            Self::Smbc => &SLIDING_MODE_TUNABLE,
+            Self::NndoSmbc => &NNDO_SMBC_TUNABLE,
         }
     }
 
@@ -606,6 +628,15 @@ impl Gains {
     /// is an error saying so.
     pub fn get(&self, name: &str) -> Result<f64, GainsError> {
         let value = match self {
+            Self::NndoSmbc(NndoSmbcParams { observer: o, .. })
+                if name == OBSERVER_BANDWIDTH || name == OBSERVER_ADAPTATION_RATE =>
+            {
+                Some(if name == OBSERVER_BANDWIDTH {
+                    o.bandwidth
+                } else {
+                    o.adaptation_rate
+                })
+            }
             Self::Pid(p) => match name {
                 "kp" => Some(p.kp),
                 "ki" => Some(p.ki),
@@ -641,6 +672,16 @@ impl Gains {
         let algo = self.algorithm();
         let unknown = || Err(not_tunable(algo, name));
         match self {
+            Self::NndoSmbc(NndoSmbcParams { observer: o, .. })
+                if name == OBSERVER_BANDWIDTH || name == OBSERVER_ADAPTATION_RATE =>
+            {
+                if name == OBSERVER_BANDWIDTH {
+                    o.bandwidth = value;
+                } else {
+                    o.adaptation_rate = value;
+                }
+                o.validate()
+            }
             Self::Pid(p) => {
                 match name {
                     "kp" => p.kp = value,
@@ -801,6 +842,49 @@ mod tests {
         assert!(g.set("ki", f64::NAN).is_err());
         g.set("ki", 5.0).unwrap();
         assert_eq!(g.get("ki").unwrap(), 5.0);
+    }
+
+    #[test]
+    fn the_observers_rates_are_tunable_for_nndo_smbc_only() {
+        let mut g =
+            Gains::from_toml_str(&format!("algorithm = \"nndo-smbc\"\n{SMBC}"), "g").unwrap();
+        let d = ObserverParams::default();
+        assert_eq!(g.get("observer.bandwidth").unwrap(), d.bandwidth);
+        assert_eq!(
+            g.get("observer.adaptation_rate").unwrap(),
+            d.adaptation_rate
+        );
+        g.set("observer.bandwidth", 40.0).unwrap();
+        g.set("observer.adaptation_rate", 76.5).unwrap();
+        let Gains::NndoSmbc(p) = &g else { panic!() };
+        assert_eq!(
+            (p.observer.bandwidth, p.observer.adaptation_rate),
+            (40.0, 76.5)
+        );
+        let back = Gains::from_toml_str(&g.to_toml_string(), "back").unwrap();
+        assert_eq!(back, g, "written back as [observer]");
+        let bad = g.clone().set("observer.bandwidth", -1.0).unwrap_err();
+        assert_eq!(bad.field(), Some("observer.bandwidth"));
+        assert!(g.set("observer.bandwidth", f64::NAN).is_err());
+        assert_eq!(
+            g.get("observer.bandwidth").unwrap(),
+            40.0,
+            "unchanged on an error"
+        );
+        assert!(
+            Algorithm::NndoSmbc
+                .tunable()
+                .ends_with(&["observer.bandwidth", "observer.adaptation_rate"])
+        );
+        let mut smbc = Gains::from_toml_str(&format!("algorithm = \"smbc\"\n{SMBC}"), "s").unwrap();
+        let err = smbc.set("observer.bandwidth", 40.0).unwrap_err();
+        assert!(
+            err.to_string().contains("not a tunable setting of `smbc`"),
+            "{err}"
+        );
+        let valid = err.to_string().split("valid:").nth(1).unwrap().to_owned();
+        assert!(!valid.contains("observer."), "smbc's valid list: {err}");
+        assert!(smbc.get("observer.adaptation_rate").is_err());
     }
 
     #[test]

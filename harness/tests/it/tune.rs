@@ -82,7 +82,7 @@ fn tune_smbc_improves_itae_and_writes_its_outputs() {
     assert_eq!(summary["evaluations"], 9);
 
     // The best gains load as SMBC gains and are the ones reported.
-    let (_, g) = best_smbc_gains(&out);
+    let (_, g) = best_gains(&out, controllers::Algorithm::Smbc);
     let best_values = summary["best_values"].as_array().unwrap();
     assert_eq!(g.get("k1").unwrap(), best_values[0].as_f64().unwrap());
     assert_eq!(g.get("k2").unwrap(), best_values[1].as_f64().unwrap());
@@ -162,12 +162,69 @@ fn a_log_range_searches_every_decade_and_reports_the_gains_themselves() {
     assert_eq!(first.len(), 4);
     assert!(first.iter().all(|v| (1.0..=1e6).contains(v)), "{first:?}");
     assert!(first.iter().any(|v| *v < 1e5), "{first:?}");
-    let (text, g) = best_smbc_gains(&out);
+    let (text, g) = best_gains(&out, controllers::Algorithm::Smbc);
     assert!(
         text.contains("# k1 searched in 1..1000000 (log scale)"),
         "{text}"
     );
     assert_eq!(g.get("k1").unwrap(), s["best_values"][0].as_f64().unwrap());
+}
+
+#[test]
+fn the_observers_rates_reach_the_controller_through_its_gains_file() {
+    // Only the observer's w and lambda are searched: if the controller did not read them
+    // back from `[observer]`, every particle would run the same law and score the same.
+    ensure_bench_controller();
+    let dir = tempfile::tempdir().unwrap();
+    let start = workspace().join("fixtures/gains/four_cases_model_forces/nndo_smbc_bench.toml");
+    let out = dir.path().join("out");
+    let d = tune(
+        &start.display().to_string(),
+        &out,
+        &[
+            "--params",
+            "observer.bandwidth,observer.adaptation_rate",
+            "--range",
+            "observer.bandwidth=1..1000:log",
+            "--range",
+            "observer.adaptation_rate=1..1e5:log",
+            "--particles",
+            "4",
+            "--iterations",
+            "1",
+            "--seed",
+            "3",
+        ],
+    );
+    d.assert_code(0);
+    let (header, rows) = evaluations(&out);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let (w, lambda, fitness) = (
+        col("observer.bandwidth"),
+        col("observer.adaptation_rate"),
+        col("fitness"),
+    );
+    let mut scores: Vec<f64> = rows.iter().map(|r| r[fitness].parse().unwrap()).collect();
+    for r in &rows {
+        let (w, lambda): (f64, f64) = (r[w].parse().unwrap(), r[lambda].parse().unwrap());
+        assert!(
+            (1.0..=1000.0).contains(&w) && (1.0..=1e5).contains(&lambda),
+            "{r:?}"
+        );
+    }
+    scores.sort_by(f64::total_cmp);
+    scores.dedup();
+    assert_eq!(scores.len(), rows.len(), "one score per particle: {rows:?}");
+    let s = summary(&out);
+    let (_, g) = best_gains(&out, controllers::Algorithm::NndoSmbc);
+    let controllers::Gains::NndoSmbc(p) = g else {
+        panic!("not nndo-smbc gains")
+    };
+    assert_eq!(p.observer.bandwidth, s["best_values"][0].as_f64().unwrap());
+    assert_eq!(
+        p.observer.adaptation_rate,
+        s["best_values"][1].as_f64().unwrap()
+    );
 }
 
 #[test]
@@ -190,6 +247,11 @@ fn bad_input_exits_2_with_a_clear_message() {
         SLOW_SMBC,
         &["--params", "k1,kp"],
         "not a tunable setting of `smbc`",
+    );
+    check(
+        SLOW_SMBC,
+        &["--params", "observer.bandwidth"],
+        "`observer.bandwidth`: not a tunable setting of `smbc`",
     );
     check(
         SLOW_SMBC,
@@ -223,10 +285,9 @@ fn bad_input_exits_2_with_a_clear_message() {
 }
 
 /// `OUT/best_gains.toml`: its text, loaded as SMBC gains (which it must be).
-fn best_smbc_gains(out: &Path) -> (String, controllers::Gains) {
+fn best_gains(out: &Path, algo: controllers::Algorithm) -> (String, controllers::Gains) {
     let text = std::fs::read_to_string(out.join("best_gains.toml")).unwrap();
-    let g =
-        controllers::Gains::from_toml_str_for(controllers::Algorithm::Smbc, &text, "best").unwrap();
+    let g = controllers::Gains::from_toml_str_for(algo, &text, "best").unwrap();
     (text, g)
 }
 
