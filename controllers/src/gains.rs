@@ -215,6 +215,15 @@ const NNDO_SMBC_TUNABLE: [&str; 10] = {
     all
 };
 
+/// The observer's rate called `name` by a tuner, if it is one.
+fn observer_rate<'a>(o: &'a mut ObserverParams, name: &str) -> Option<&'a mut f64> {
+    match name {
+        OBSERVER_BANDWIDTH => Some(&mut o.bandwidth),
+        OBSERVER_ADAPTATION_RATE => Some(&mut o.adaptation_rate),
+        _ => None,
+    }
+}
+
 /// A filter corner as a tuner's start value: an off filter has none.
 fn filter_corner(name: &str, fc: Option<f64>) -> Result<f64, GainsError> {
     fc.ok_or_else(|| GainsError::Field {
@@ -627,16 +636,12 @@ impl Gains {
     /// accepts). A measurement filter that is off has no value to start a search from, and
     /// is an error saying so.
     pub fn get(&self, name: &str) -> Result<f64, GainsError> {
+        if let Self::NndoSmbc(p) = self
+            && let Some(v) = observer_rate(&mut p.observer.clone(), name)
+        {
+            return Ok(*v);
+        }
         let value = match self {
-            Self::NndoSmbc(NndoSmbcParams { observer: o, .. })
-                if name == OBSERVER_BANDWIDTH || name == OBSERVER_ADAPTATION_RATE =>
-            {
-                Some(if name == OBSERVER_BANDWIDTH {
-                    o.bandwidth
-                } else {
-                    o.adaptation_rate
-                })
-            }
             Self::Pid(p) => match name {
                 "kp" => Some(p.kp),
                 "ki" => Some(p.ki),
@@ -671,17 +676,13 @@ impl Gains {
     fn set_unchecked_then_validate(&mut self, name: &str, value: f64) -> Result<(), GainsError> {
         let algo = self.algorithm();
         let unknown = || Err(not_tunable(algo, name));
+        if let Self::NndoSmbc(p) = self
+            && let Some(v) = observer_rate(&mut p.observer, name)
+        {
+            *v = value;
+            return p.observer.validate();
+        }
         match self {
-            Self::NndoSmbc(NndoSmbcParams { observer: o, .. })
-                if name == OBSERVER_BANDWIDTH || name == OBSERVER_ADAPTATION_RATE =>
-            {
-                if name == OBSERVER_BANDWIDTH {
-                    o.bandwidth = value;
-                } else {
-                    o.adaptation_rate = value;
-                }
-                o.validate()
-            }
             Self::Pid(p) => {
                 match name {
                     "kp" => p.kp = value,
