@@ -205,12 +205,13 @@ const OBSERVER_ADAPTATION_RATE: &str = "observer.adaptation_rate";
 /// The law's settings, then the observer's two rates (named by their table, as in the
 /// gains file and its errors); the network's grid stays a design choice (crate::nndo).
 const NNDO_SMBC_TUNABLE: [&str; 10] = {
-    let mut all = [OBSERVER_BANDWIDTH; 10];
+    let mut all = [""; 10];
     let mut i = 0;
     while i < SLIDING_MODE_TUNABLE.len() {
         all[i] = SLIDING_MODE_TUNABLE[i];
         i += 1;
     }
+    all[8] = OBSERVER_BANDWIDTH;
     all[9] = OBSERVER_ADAPTATION_RATE;
     all
 };
