@@ -303,10 +303,12 @@ pub fn run(a: Args) -> CliResult {
         files::SUMMARY_JSON,
         out.display()
     );
-    if outcome.best_fitness > outcome.start.fitness {
+    if outcome.start_kept {
         eprintln!(
-            "hil: warning: the swarm found nothing better than the start gains (widen --range \
-             or add --iterations)"
+            "hil: warning: the swarm found nothing better than the start gains (its best: {}); \
+             {} holds the start gains (widen --range, or add --particles or --iterations)",
+            fitness(outcome.swarm_best_fitness),
+            files::BEST_GAINS
         );
     }
     Ok(())

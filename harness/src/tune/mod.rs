@@ -44,6 +44,14 @@
 //! best gains (as long as no run has a deadline miss, which would make it depend on
 //! timing: the history counts them).
 //!
+//! # Never worse than the start
+//!
+//! The start gains are scored first, on the same scenarios by the same objective, so their
+//! fitness compares with every particle's. When no particle beats them (too few particles,
+//! a range that misses their region), the outcome's best are the start gains
+//! ([`TuneOutcome::start_kept`]) and `best_gains.toml` says so: the swarm's best is still in
+//! the history and in `tune.json` (`swarm_best_fitness`).
+//!
 //! # Handing the gains to the controller
 //!
 //! The start gains file is the template: each evaluation writes it with the tuned
@@ -684,7 +692,8 @@ pub struct TuneOutcome {
     pub objective: Objective,
     /// The start gains' runs.
     pub start: Evaluation,
-    /// Best parameters found.
+    /// Best parameters evaluated: the swarm's best, or the start's when no particle beat
+    /// them ([`TuneOutcome::start_kept`]).
     pub best_values: Vec<f64>,
     /// Their fitness.
     pub best_fitness: f64,
@@ -692,6 +701,11 @@ pub struct TuneOutcome {
     pub best: Evaluation,
     /// The best gains, ready to write.
     pub best_gains: GainsTemplate,
+    /// The swarm's own best fitness (above `best_fitness` when the start was kept).
+    pub swarm_best_fitness: f64,
+    /// Whether no particle scored below the start gains, so that the best are the start
+    /// gains themselves: a tuning never hands back gains worse than those it was given.
+    pub start_kept: bool,
     /// Per iteration.
     pub history: Vec<IterationStats>,
     /// Every evaluation, in order.
@@ -1116,17 +1130,27 @@ pub fn tune(
     }
     // Every evaluation's fitness is finite (a failed run scores the finite penalty), so
     // the first iteration sets the best.
-    let best = evaluations[gbest.2.expect("a completed iteration sets the best")].clone();
-    let best_values = values_at(&spec.params, &result.best_position);
-    let best_gains = spec.template.with(&names, &best_values)?;
+    let swarm_best = evaluations[gbest.2.expect("a completed iteration sets the best")].clone();
+    // The start was scored on the same scenarios by the same objective, so the two
+    // fitnesses compare; a swarm that found nothing better (too few particles, a range
+    // that misses the start's region) must not replace the user's gains with worse ones.
+    let start_kept = start.fitness <= result.best_fitness;
+    let best = if start_kept {
+        start.clone()
+    } else {
+        swarm_best
+    };
+    let best_gains = spec.template.with(&names, &best.values)?;
     Ok(TuneOutcome {
         params: spec.params.clone(),
         objective,
         start,
-        best_values,
-        best_fitness: result.best_fitness,
+        best_values: best.values.clone(),
+        best_fitness: best.fitness,
         best,
         best_gains,
+        swarm_best_fitness: result.best_fitness,
+        start_kept,
         history,
         evaluations,
         wall_time_s: started.elapsed().as_secs_f64(),
@@ -1191,8 +1215,12 @@ pub struct Summary<'a> {
     pub best_values: &'a [f64],
     /// Best fitness (ITAE in m s^2, or `J`).
     pub best_fitness: f64,
-    /// `100 (start - best) / start`.
+    /// `100 (start - best) / start` (0 when the start was kept).
     pub improvement_percent: f64,
+    /// The swarm's own best fitness (above `best_fitness` when the start was kept).
+    pub swarm_best_fitness: f64,
+    /// Whether no particle beat the start gains, so that `best` is the start.
+    pub start_kept: bool,
     /// Penalised evaluations.
     pub penalised: usize,
     /// Deadline misses over all evaluations.
@@ -1253,6 +1281,14 @@ pub fn write_outputs(spec: &TuneSpec, o: &TuneOutcome) -> Result<(), TuneError> 
             header,
             "# {} searched in {}..{}{scale}",
             p.name, p.lower, p.upper
+        );
+    }
+    if o.start_kept {
+        let _ = writeln!(
+            header,
+            "# No particle beat the start gains (the swarm's best: {:.6e}): these are the start \
+             gains.",
+            o.swarm_best_fitness
         );
     }
     let path = dir.join(files::BEST_GAINS);
@@ -1338,6 +1374,8 @@ pub fn write_outputs(spec: &TuneSpec, o: &TuneOutcome) -> Result<(), TuneError> 
         best_values: &o.best_values,
         best_fitness: o.best_fitness,
         improvement_percent: 100.0 * (o.start.fitness - o.best_fitness) / o.start.fitness,
+        swarm_best_fitness: o.swarm_best_fitness,
+        start_kept: o.start_kept,
         penalised: o.history.iter().map(|h| h.penalised).sum(),
         deadline_misses: o.history.iter().map(|h| h.deadline_misses).sum(),
         wall_time_s: o.wall_time_s,

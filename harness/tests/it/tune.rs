@@ -105,6 +105,53 @@ fn tune_smbc_improves_itae_and_writes_its_outputs() {
     assert!(svg.contains("best so far"));
 }
 
+/// Regression: a swarm that found nothing better than the start gains wrote its own,
+/// worse, best into `best_gains.toml` (with only a warning). Here the range keeps every
+/// particle at gains 50-100x below the start's, so none can beat it: the start gains come
+/// back, said so on stderr, in the file's header and in `tune.json`, whose
+/// `swarm_best_fitness` keeps what the swarm did find.
+#[test]
+fn a_swarm_that_finds_nothing_better_hands_back_the_start_gains() {
+    ensure_bench_controller();
+    let dir = tempfile::tempdir().unwrap();
+    let gains = write_gains(dir.path(), MID_SMBC);
+    let out = dir.path().join("out");
+    let d = tune(
+        &gains,
+        &out,
+        &[
+            "--particles",
+            "2",
+            "--iterations",
+            "1",
+            "--range",
+            "k1=1..2",
+            "--range",
+            "k2=1..2",
+            "-j",
+            "2",
+        ],
+    );
+    d.assert_code(0);
+    assert!(
+        d.stderr.contains("nothing better than the start gains")
+            && d.stderr.contains("best_gains.toml holds the start gains"),
+        "{}",
+        d.stderr
+    );
+    let s = summary(&out);
+    assert_eq!(s["start_kept"], true);
+    let start = s["start"]["fitness"].as_f64().unwrap();
+    let swarm = s["swarm_best_fitness"].as_f64().unwrap();
+    assert!(swarm > start, "swarm {swarm}, start {start}");
+    assert_eq!(s["best_fitness"].as_f64(), Some(start));
+    assert_eq!(s["best"], s["start"]);
+    assert_eq!(s["improvement_percent"].as_f64(), Some(0.0));
+    let (text, g) = best_gains(&out, controllers::Algorithm::Smbc);
+    assert!(text.contains("these are the start gains"), "{text}");
+    assert_eq!((g.get("k1").unwrap(), g.get("k2").unwrap()), (100.0, 50.0));
+}
+
 #[test]
 fn tune_is_reproducible_by_seed() {
     ensure_bench_controller();
