@@ -1,12 +1,19 @@
 //! The default viewer layout: the 3D scene and the events on the left; per cylinder a tab of
 //! plots (position, error, valve command, pressures); one tab of the CAN figures.
+//!
+//! The time panel starts on the simulated-time timeline, following the newest data: a live
+//! run (`--rerun spawn|connect`) is watched as it happens, and a saved recording opens on
+//! its last tick, the whole run in the plots, to be scrubbed back from there. The time panel
+//! starts collapsed to its one-line timeline, the blueprint and selection panels closed, so
+//! the views get the window (one click opens each).
 
+use rerun::blueprint::components::{PanelState, PlayState};
 use rerun::blueprint::{
-    Blueprint, ContainerLike, Horizontal, Spatial3DView, Tabs, TextLogView, TimeSeriesView,
-    Vertical,
+    Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial3DView, Tabs,
+    TextLogView, TimePanel, TimeSeriesView, Vertical,
 };
 
-use crate::{Layout, paths};
+use crate::{Layout, TIMELINE, paths};
 
 /// The layout for a run with `layout`'s columns.
 pub(crate) fn default_blueprint(layout: &Layout) -> Blueprint {
@@ -58,4 +65,12 @@ pub(crate) fn default_blueprint(layout: &Layout) -> Blueprint {
         .into(),
         Tabs::new(tabs).into(),
     ]))
+    .with_time_panel(
+        TimePanel::new()
+            .with_state(PanelState::Collapsed)
+            .with_timeline(TIMELINE)
+            .with_play_state(PlayState::Following),
+    )
+    .with_blueprint_panel(BlueprintPanel::from_state(PanelState::Collapsed))
+    .with_selection_panel(SelectionPanel::from_state(PanelState::Collapsed))
 }

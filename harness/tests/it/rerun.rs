@@ -160,6 +160,21 @@ fn an_excavator_run_recorded_live_verifies_and_has_the_documented_entity_paths()
             &rrd,
             &documented_paths(&["boom", "arm", "bucket"], Some("mini_excavator_2t")),
         );
+        // The default layout's panels travel with the recording (docs/rerun.md): the time
+        // panel with its timeline, play state (following) and size, the two side panels
+        // with their state.
+        let printed = rerun(&cli, &["rrd", "print", rrd.to_str().unwrap()]);
+        for panel in [
+            "/time_panel - data columns: [TimePanelBlueprint:play_state \
+             TimePanelBlueprint:state TimePanelBlueprint:timeline]",
+            "/selection_panel - data columns: [PanelBlueprint:state]",
+            "/blueprint_panel - data columns: [PanelBlueprint:state]",
+        ] {
+            assert!(
+                printed.contains(panel),
+                "{panel} missing from the recording"
+            );
+        }
     }
 }
 
