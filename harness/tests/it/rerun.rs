@@ -109,8 +109,9 @@ fn documented_paths(cylinders: &[&str], robot: Option<&str>) -> Vec<String> {
     p
 }
 
-/// Checks `rrd` with `rerun rrd verify` and that `rerun rrd print` lists every path.
-fn verify(cli: &Path, rrd: &Path, paths: &[String]) {
+/// Checks `rrd` with `rerun rrd verify` and that `rerun rrd print` lists every path;
+/// returns what `rerun rrd print` printed, for further checks.
+fn verify(cli: &Path, rrd: &Path, paths: &[String]) -> String {
     let rrd = rrd.to_str().unwrap();
     rerun(cli, &["rrd", "verify", rrd]);
     let printed = rerun(cli, &["rrd", "print", rrd]);
@@ -121,6 +122,7 @@ fn verify(cli: &Path, rrd: &Path, paths: &[String]) {
             &printed[..printed.len().min(4000)]
         );
     }
+    printed
 }
 
 #[test]
@@ -155,7 +157,7 @@ fn an_excavator_run_recorded_live_verifies_and_has_the_documented_entity_paths()
         assert!(header.split(',').any(|c| c == col), "{col} not in {header}");
     }
     if let Some(cli) = rerun_cli("an_excavator_run_recorded_live_verifies") {
-        verify(
+        let printed = verify(
             &cli,
             &rrd,
             &documented_paths(&["boom", "arm", "bucket"], Some("mini_excavator_2t")),
@@ -163,7 +165,6 @@ fn an_excavator_run_recorded_live_verifies_and_has_the_documented_entity_paths()
         // The default layout's panels travel with the recording (docs/rerun.md): the time
         // panel with its timeline, play state (following) and size, the two side panels
         // with their state.
-        let printed = rerun(&cli, &["rrd", "print", rrd.to_str().unwrap()]);
         for panel in [
             "/time_panel - data columns: [TimePanelBlueprint:play_state \
              TimePanelBlueprint:state TimePanelBlueprint:timeline]",
@@ -203,8 +204,7 @@ fn hil_view_rebuilds_the_same_recording_from_the_run_directory() {
     assert_eq!(v.code, Some(0), "{}\n{}", v.stdout, v.stderr);
     assert!(v.stdout.contains("view.rrd"), "{}", v.stdout);
     if let Some(cli) = rerun_cli("hil_view_rebuilds_the_same_recording") {
-        verify(&cli, &view, &documented_paths(&["bucket"], None));
-        let events = rerun(&cli, &["rrd", "print", view.to_str().unwrap()]);
+        let events = verify(&cli, &view, &documented_paths(&["bucket"], None));
         assert!(
             events.contains("/events/faults"),
             "the fault scenario has events"
