@@ -206,6 +206,43 @@ impl<B: CanBus> FaultyBus<B> {
         self.release_due(now);
     }
 
+    /// [`CanBus::send`], saying how many frames went to the inner bus now: 0 when a
+    /// fault dropped the frame or holds it (delay, reorder), 2 when one duplicated it.
+    /// The runner needs it to know whether its `Sync` is on the wire (and its echo due).
+    pub fn send_through(&mut self, frame: &CanAnyFrame) -> Result<usize, BusError> {
+        let now = self.inner.now().0;
+        self.release_due(now);
+        if let Some(off) = self.bus_off_at(now) {
+            let id = Some(frame::raw_id(frame));
+            self.record(
+                now,
+                off,
+                Some(Direction::Send),
+                id,
+                "send refused: node bus-off".into(),
+            );
+            return Err(BusError::BusOff {
+                bus: self.inner.name().to_string(),
+            });
+        }
+        let mut out = Vec::new();
+        let item = Received {
+            frame: *frame,
+            timestamp: Timestamp(now),
+            own: false,
+        };
+        self.process(Direction::Send, 0, item, now, &mut out);
+        let mut result = Ok(out.len());
+        for f in out {
+            if let Err(e) = self.inner.send(&f.frame)
+                && result.is_ok()
+            {
+                result = Err(e);
+            }
+        }
+        result
+    }
+
     fn rel(&self, now: u64) -> u64 {
         now.saturating_sub(self.origin)
     }
@@ -615,37 +652,7 @@ impl<B: CanBus> CanBus for FaultyBus<B> {
     /// Sends through the send-side faults. During a bus-off window this fails with
     /// [`BusError::BusOff`] and the frame is not sent.
     fn send(&mut self, frame: &CanAnyFrame) -> Result<(), BusError> {
-        let now = self.inner.now().0;
-        self.release_due(now);
-        if let Some(off) = self.bus_off_at(now) {
-            let id = Some(frame::raw_id(frame));
-            self.record(
-                now,
-                off,
-                Some(Direction::Send),
-                id,
-                "send refused: node bus-off".into(),
-            );
-            return Err(BusError::BusOff {
-                bus: self.inner.name().to_string(),
-            });
-        }
-        let mut out = Vec::new();
-        let item = Received {
-            frame: *frame,
-            timestamp: Timestamp(now),
-            own: false,
-        };
-        self.process(Direction::Send, 0, item, now, &mut out);
-        let mut result = Ok(());
-        for f in out {
-            if let Err(e) = self.inner.send(&f.frame)
-                && result.is_ok()
-            {
-                result = Err(e);
-            }
-        }
-        result
+        self.send_through(frame).map(|_| ())
     }
 
     /// Receives through the receive-side faults. While frames are held, the wait is cut

@@ -26,6 +26,14 @@ pub trait RunBus: CanBus {
 
     /// Wire figures so far: frames, busy time, load, frames dropped.
     fn wire_stats(&self) -> Stats;
+
+    /// Whether the runner must read up to the echo of its own `Sync` to know what came
+    /// before it on the bus: true on a bus whose order is made elsewhere (a kernel
+    /// interface, a broker in another process), where a frame can reach the bus after
+    /// the runner's last read and before its `Sync`, and the echo is the one mark of
+    /// where the `Sync` sits in that order. False where nothing can come between (see
+    /// the [`Host`]'s impl).
+    fn orders_by_echo(&self) -> bool;
 }
 
 impl RunBus for Host {
@@ -39,6 +47,13 @@ impl RunBus for Host {
     }
     fn wire_stats(&self) -> Stats {
         self.stats()
+    }
+    /// Nothing to wait for: the host puts its own frames on the wire the moment it sends
+    /// them, and other participants' frames only when it serves their sockets, which it
+    /// does not between the runner's drain (read until a round brings nothing) and its
+    /// `Sync`. So every frame before the `Sync` on this bus has been read already.
+    fn orders_by_echo(&self) -> bool {
+        false
     }
 }
 
@@ -150,6 +165,9 @@ impl RunBus for Joined {
             now_ns: self.last_ns,
             dropped: 0,
         }
+    }
+    fn orders_by_echo(&self) -> bool {
+        true
     }
 }
 

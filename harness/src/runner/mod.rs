@@ -77,10 +77,13 @@
 //! # E-stop
 //!
 //! An `EStop_Req` frame from anyone on the bus (the controller, an operator's
-//! `cansend`, `hil bus send` from a third process) latches the plant's E-stop at once:
-//! the valves are centred from the step of the tick it arrived in, and from the next
-//! tick's `Plant_Status` the mode is `EStop` with `Plant_EStop = 1` (and
-//! `Plant_SafeState = 1`: valves centred, commands ignored). The report gets an event of
+//! `cansend`, `hil bus send` from a third process) latches the plant's E-stop at once.
+//! The promise is stated in the bus's order: a request that precedes tick `k`'s `Sync`
+//! on the bus shows in tick `k`'s `Plant_Status`, one that follows it in tick `k + 1`'s
+//! (mode `EStop`, `Plant_EStop = 1`, `Plant_SafeState = 1`: valves centred, commands
+//! ignored), and the valves are centred from tick `k`'s step either way. On a bus whose
+//! order is made elsewhere (SocketCAN) the runner reads up to its `Sync`'s echo before it
+//! composes the status ([`RunBus::orders_by_echo`]). The report gets an event of
 //! kind `estop` with the request's `source` and `reason` decoded; the run holds the
 //! E-stop for 0.1 s of run time (no longer waiting for the controller) so that the log
 //! shows it, then ends as `controller_fault` (exit 3): a safety function ended the run
@@ -265,9 +268,11 @@ pub fn run_with(
     }
 }
 
-/// The loop over a bus `bus`, named `bus_name` (what `{bus}` becomes in the controller's
-/// command line), logged as interface `interface`: the three stages.
-fn run_on<B: RunBus>(
+/// The loop over a bus `bus` the caller opened, named `bus_name` (what `{bus}` becomes in
+/// the controller's command line), logged as interface `interface`: the three stages.
+/// [`run`] opens the scenario's bus and calls this; a caller with a bus of its own (a
+/// backend of its own, a test that scripts the bus's order) calls it directly.
+pub fn run_on<B: RunBus>(
     bus: B,
     bus_name: String,
     interface: String,

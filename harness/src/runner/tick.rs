@@ -53,8 +53,6 @@ impl<B: RunBus> Run<'_, B> {
         }
         self.bus.pump();
         self.leftovers()?;
-        let safe = self.watch.safe_since.is_some();
-        let estopped = self.watch.estop.is_some();
         // Plant faults whose window opens or closes at this tick (they show in the
         // outputs after this tick's step).
         plant_faults::switch(
@@ -65,8 +63,12 @@ impl<B: RunBus> Run<'_, B> {
             self.period,
             &mut self.counters,
         )?;
-        // 1. The plant's frames for tick k.
-        let (sync_sent, refs) = self.publish(t, safe, estopped)?;
+        // 1. The plant's frames for tick k: `Sync`, and once everything that preceded it
+        // on the bus is read (an E-stop among it shows in this tick), the rest.
+        let sync_sent = self.send_sync()?;
+        let safe = self.watch.safe_since.is_some();
+        let estopped = self.watch.estop.is_some();
+        let refs = self.publish(t, safe, estopped)?;
         // What the faults did to this tick's frames, before what the controller makes of it.
         self.take_bus_events();
         // 2. The controller's answer (not waited for in the safe state or E-stop).
@@ -91,40 +93,73 @@ impl<B: RunBus> Run<'_, B> {
     /// the contract sends nothing after `Valve_Cmd`, so this reads nothing and lockstep
     /// logs stay reproducible.)
     fn leftovers(&mut self) -> Result<(), RunError> {
-        let seen = self.k.saturating_sub(1);
-        let prev = seen as f64 * self.period;
         while let Some(rx) = self.bus.try_recv()? {
             self.take_bus_events();
             self.log(&rx)?;
-            if rx.own {
-                continue;
-            }
-            // Halted (safe state, E-stop), commands are not waited for: none is late.
-            let halted = self.watch.halted();
-            if let Some(cmd) =
-                self.counters
-                    .inbound(self.protocol, &rx, prev, seen, &mut self.watch)
-                && !halted
-            {
-                if let Some(clock) = self.clock.as_mut() {
-                    clock.late_command();
-                }
-                self.last_cmd = cmd;
-            }
+            self.leftover(&rx);
         }
         Ok(())
     }
 
-    /// Sends the plant's frames of tick `self.k` at time `t`: `Sync`, `Plant_Status` (its
-    /// mode from `safe` and `estopped`), each cylinder's `Motion` and `Pressure`, the
-    /// references. Returns when `Sync` left (where the controller's latency counts from)
-    /// and the references, by cylinder index.
+    /// One frame (logged) that belongs to the last tick: see [`Self::leftovers`].
+    fn leftover(&mut self, rx: &Received) {
+        if rx.own {
+            return;
+        }
+        let seen = self.k.saturating_sub(1);
+        let prev = seen as f64 * self.period;
+        // Halted (safe state, E-stop), commands are not waited for: none is late.
+        let halted = self.watch.halted();
+        if let Some(cmd) = self
+            .counters
+            .inbound(self.protocol, rx, prev, seen, &mut self.watch)
+            && !halted
+        {
+            if let Some(clock) = self.clock.as_mut() {
+                clock.late_command();
+            }
+            self.last_cmd = cmd;
+        }
+    }
+
+    /// Sends tick `self.k`'s `Sync` and returns when it left (where the controller's
+    /// latency counts from). On a bus whose order is made elsewhere ([`RunBus::orders_by_echo`]:
+    /// SocketCAN, a broker in another process) it then reads up to the `Sync`'s own echo:
+    /// a frame that reached the bus after the drain but before the `Sync` (an operator's
+    /// `EStop_Req`, a late command) is the last tick's, and an E-stop among them shows in
+    /// this tick's `Plant_Status`, as the bus order says it must. The wait is bounded
+    /// ([`echo_wait`]): a receive fault that swallows the echo costs that, not the run.
+    fn send_sync(&mut self) -> Result<Instant, RunError> {
+        let sent = Instant::now();
+        let sync = self.enc.encode(&BenchMessage::Sync(SyncMsg {
+            tick: self.k as u32,
+            period: self.period,
+        }))?;
+        let on_wire = send(&mut self.bus, &sync.frame, &mut self.counters)?;
+        if on_wire > 0 && self.bus.inner().orders_by_echo() {
+            let deadline = sent + echo_wait(self.period);
+            let sync_id = bench_can::frame::id_word(&sync.frame);
+            while let Some(rx) = self.bus.recv(Some(deadline))? {
+                self.take_bus_events();
+                self.log(&rx)?;
+                if rx.own && bench_can::frame::id_word(&rx.frame) == sync_id {
+                    break;
+                }
+                self.leftover(&rx);
+            }
+        }
+        Ok(sent)
+    }
+
+    /// Sends the plant's frames of tick `self.k` at time `t` after its `Sync`:
+    /// `Plant_Status` (its mode from `safe` and `estopped`), each cylinder's `Motion` and
+    /// `Pressure`, the references. Returns the references, by cylinder index.
     fn publish(
         &mut self,
         t: f64,
         safe: bool,
         estopped: bool,
-    ) -> Result<(Instant, [ReferenceMsg; 3]), RunError> {
+    ) -> Result<[ReferenceMsg; 3], RunError> {
         let active = |sensor| plant_faults::any_on(&self.schedule.plant, &self.plant_on, sensor);
         let status = PlantStatusMsg {
             mode: if estopped {
@@ -145,12 +180,6 @@ impl<B: RunBus> Run<'_, B> {
             estop: estopped,
         };
         let (bus, counters, enc) = (&mut self.bus, &mut self.counters, &mut self.enc);
-        let sync_sent = Instant::now();
-        let sync = enc.encode(&BenchMessage::Sync(SyncMsg {
-            tick: self.k as u32,
-            period: self.period,
-        }))?;
-        send(bus, &sync.frame, counters)?;
         let status = enc.encode(&BenchMessage::PlantStatus(status))?;
         send(bus, &status.frame, counters)?;
         let out = self.prepared.plant.outputs();
@@ -210,7 +239,7 @@ impl<B: RunBus> Run<'_, B> {
                 send(bus, &f.frame, counters)?;
             }
         }
-        Ok((sync_sent, refs))
+        Ok(refs)
     }
 
     /// Waits for the controller's `Valve_Cmd` for tick `self.k` (time `t`): in lockstep up
@@ -413,19 +442,30 @@ impl<B: RunBus> Run<'_, B> {
     }
 }
 
-/// Sends one of the harness's frames through the bus faults. A refusal because the
-/// harness's side is bus-off (an injected `bus_off`) is counted, not fatal.
+/// Sends one of the harness's frames through the bus faults; returns how many frames
+/// went on the wire now (0: a fault dropped or holds it, see [`FaultyBus::send_through`]).
+/// A refusal because the harness's side is bus-off (an injected `bus_off`) is counted,
+/// not fatal.
 pub(super) fn send<B: CanBus>(
     bus: &mut FaultyBus<B>,
     frame: &CanAnyFrame,
     counters: &mut Counters,
-) -> Result<(), RunError> {
-    match bus.send(frame) {
-        Ok(()) => Ok(()),
+) -> Result<usize, RunError> {
+    match bus.send_through(frame) {
+        Ok(n) => Ok(n),
         Err(BusError::BusOff { .. }) => {
             counters.send_errors += 1;
-            Ok(())
+            Ok(0)
         }
         Err(e) => Err(e.into()),
     }
+}
+
+/// How long [`Run::send_sync`] waits at most for the `Sync`'s echo: a quarter period, at
+/// most 1 ms. The echo takes microseconds on vcan or the virtual bus, and on a real
+/// interface comes when the frame won arbitration (about 250 us at 500 kbit/s behind a
+/// frame in progress); the bound matters only when a fault swallows the echo, and leaves
+/// a real-time tick most of its answer window.
+fn echo_wait(period: f64) -> std::time::Duration {
+    std::time::Duration::from_secs_f64((period / 4.0).min(1e-3))
 }
