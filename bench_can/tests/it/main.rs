@@ -6,6 +6,7 @@ mod dbc;
 mod faults;
 mod log;
 mod protocol;
+mod protocol_pins;
 mod socketcan;
 mod socketcand;
 mod vcan;
