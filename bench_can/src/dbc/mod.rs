@@ -50,6 +50,7 @@ use can_dbc::{AttributeDefinition, AttributeValue, AttributeValueType, Comment};
 use socketcan::{ExtendedId, Id, StandardId};
 
 pub use error::{DbcError, Location, Position};
+pub(crate) use message::id_word;
 pub use message::{Decoded, Encoded, MessageDef, SignalValue, format_id};
 pub use signal::{ByteOrder, Clamped, Limit, Multiplexing, SignalDef, ValueKind};
 

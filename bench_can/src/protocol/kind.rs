@@ -195,3 +195,16 @@ impl fmt::Display for MessageKind {
         f.write_str(self.dbc_name())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_kind_has_a_distinct_index_and_name() {
+        for (i, k) in MessageKind::ALL.into_iter().enumerate() {
+            assert_eq!(k.index(), i);
+            assert_eq!(MessageKind::from_dbc_name(k.dbc_name()), Some(k));
+        }
+    }
+}
