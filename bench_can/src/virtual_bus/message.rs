@@ -352,15 +352,7 @@ pub fn decode_batch(
 
 /// Checks a batch record's framing and every frame in it; returns the frame count.
 fn check_batch(bytes: &[u8]) -> Result<usize, MessageError> {
-    if bytes.len() < HEADER {
-        return Err(MessageError::Short(bytes.len()));
-    }
-    if bytes.len() > MAX_MESSAGE {
-        return Err(MessageError::Long(bytes.len()));
-    }
-    if bytes[0] != MAGIC {
-        return Err(MessageError::Magic(bytes[0]));
-    }
+    check_header(bytes)?;
     if bytes[1] != Kind::FrameBatch as u8 {
         return Err(MessageError::Batch(format!(
             "a record of kind {} is not a frame batch",
@@ -407,6 +399,21 @@ fn check_batch(bytes: &[u8]) -> Result<usize, MessageError> {
     Ok(count)
 }
 
+/// The checks every record passes first, whatever its kind: its length against the
+/// header and the largest message, then the magic byte.
+fn check_header(bytes: &[u8]) -> Result<(), MessageError> {
+    if bytes.len() < HEADER {
+        return Err(MessageError::Short(bytes.len()));
+    }
+    if bytes.len() > MAX_MESSAGE {
+        return Err(MessageError::Long(bytes.len()));
+    }
+    if bytes[0] != MAGIC {
+        return Err(MessageError::Magic(bytes[0]));
+    }
+    Ok(())
+}
+
 fn u64_at(b: &[u8], at: usize) -> u64 {
     u64::from_le_bytes(b[at..at + 8].try_into().expect("8 bytes"))
 }
@@ -417,15 +424,7 @@ fn u32_at(b: &[u8], at: usize) -> u32 {
 
 /// Decodes and validates one message.
 pub fn decode(bytes: &[u8]) -> Result<Message, MessageError> {
-    if bytes.len() < HEADER {
-        return Err(MessageError::Short(bytes.len()));
-    }
-    if bytes.len() > MAX_MESSAGE {
-        return Err(MessageError::Long(bytes.len()));
-    }
-    if bytes[0] != MAGIC {
-        return Err(MessageError::Magic(bytes[0]));
-    }
+    check_header(bytes)?;
     let kind = Kind::from_u8(bytes[1]).ok_or(MessageError::Kind(bytes[1]))?;
     let flags = bytes[2];
     let aux = u32_at(bytes, 4);
@@ -595,6 +594,31 @@ mod tests {
             decode(&b),
             Err(MessageError::Frame(RawFrameError::ClassicLength(12)))
         ));
+    }
+
+    #[test]
+    fn a_record_of_any_kind_gets_the_same_header_checks_first() {
+        let long = vec![MAGIC; MAX_MESSAGE + 1];
+        let mut magic = vec![0u8; HEADER];
+        magic[1] = Kind::FrameBatch as u8;
+        let cases: [(&[u8], &str); 3] = [
+            (
+                b"short",
+                "message of 5 bytes is shorter than the 16-byte header",
+            ),
+            (
+                &long,
+                "message of 2833 bytes is longer than any valid message (2832 bytes)",
+            ),
+            (
+                &magic,
+                "bad magic byte 0x00 (expected 0xcb): not a virtual-bus message",
+            ),
+        ];
+        for (bytes, text) in cases {
+            assert_eq!(decode(bytes).unwrap_err().to_string(), text);
+            assert_eq!(decode_batch(bytes, |_| {}).unwrap_err().to_string(), text);
+        }
     }
 
     #[test]
