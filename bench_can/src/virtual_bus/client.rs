@@ -213,23 +213,12 @@ impl Client {
             };
             match msg {
                 Some(Message::StatsReply(s)) => return Ok(s),
-                Some(Message::Welcome(w)) => self.welcome(w),
-                Some(Message::Frame {
-                    frame,
-                    timestamp,
-                    own,
-                }) => self.queue.push_back(Received {
-                    frame,
-                    timestamp: Timestamp(timestamp),
-                    own,
-                }),
-                Some(Message::Error(e)) => {
-                    return Err(BusError::Protocol {
-                        bus: self.spec.clone(),
-                        what: format!("broker refused: {e}"),
-                    });
+                // A frame that arrived before the reply is the application's: keep it.
+                Some(m) => {
+                    if let Some(r) = self.take_unasked(m)? {
+                        self.queue.push_back(r);
+                    }
                 }
-                Some(_) => {}
                 None => {
                     return Err(BusError::Protocol {
                         bus: self.spec.clone(),
@@ -237,6 +226,32 @@ impl Client {
                     });
                 }
             }
+        }
+    }
+
+    /// Takes a message the broker sent of its own accord, the same way whichever call
+    /// is waiting: a frame comes back as [`Received`] for the caller to hand out or
+    /// keep, a Welcome updates this participant, an Error is the broker's refusal.
+    fn take_unasked(&mut self, msg: Message) -> Result<Option<Received>, BusError> {
+        match msg {
+            Message::Frame {
+                frame,
+                timestamp,
+                own,
+            } => Ok(Some(Received {
+                frame,
+                timestamp: Timestamp(timestamp),
+                own,
+            })),
+            Message::Error(e) => Err(BusError::Protocol {
+                bus: self.spec.clone(),
+                what: format!("broker refused: {e}"),
+            }),
+            Message::Welcome(w) => {
+                self.welcome(w);
+                Ok(None)
+            }
+            _ => Ok(None),
         }
     }
 
@@ -291,27 +306,9 @@ impl CanBus for Client {
                 }
                 Some(Read::Message(m)) => m,
             };
-            match msg {
-                Message::Frame {
-                    frame,
-                    timestamp,
-                    own,
-                } => {
-                    self.now_ns = self.now_ns.max(timestamp);
-                    return Ok(Some(Received {
-                        frame,
-                        timestamp: Timestamp(timestamp),
-                        own,
-                    }));
-                }
-                Message::Error(e) => {
-                    return Err(BusError::Protocol {
-                        bus: self.spec.clone(),
-                        what: format!("broker refused: {e}"),
-                    });
-                }
-                Message::Welcome(w) => self.welcome(w),
-                _ => {}
+            if let Some(r) = self.take_unasked(msg)? {
+                self.now_ns = self.now_ns.max(r.timestamp.0);
+                return Ok(Some(r));
             }
         }
     }

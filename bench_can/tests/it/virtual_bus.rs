@@ -524,3 +524,86 @@ fn batched_sends_reach_a_participant_as_one_record_after_the_host_waits() {
     assert!(host.try_recv().unwrap().is_none());
     assert_eq!(batches(&mut read), [2]);
 }
+
+/// What a client does with what the broker sends of its own accord, whichever call is
+/// waiting: frames are kept in order, a Welcome is taken, an Error is the refusal.
+#[test]
+fn a_client_takes_unasked_messages_the_same_way_in_recv_and_stats() {
+    let name = fresh_name("unasked");
+    let path = socket_path(&name).unwrap();
+    let listener =
+        socket2::Socket::new(socket2::Domain::UNIX, socket2::Type::SEQPACKET, None).unwrap();
+    listener
+        .bind(&socket2::SockAddr::unix(&path).unwrap())
+        .unwrap();
+    listener.listen(1).unwrap();
+    let mut client = Client::connect_as(&name, "unasked").unwrap();
+    let (broker, _) = listener.accept().unwrap();
+    let mut hello = [0u8; 256];
+    // SAFETY: valid buffer.
+    let n = unsafe { libc::recv(broker.as_raw_fd(), hello.as_mut_ptr().cast(), 256, 0) };
+    assert_eq!(
+        message::decode(&hello[..n as usize]).unwrap(),
+        message::Message::Hello("unasked".into())
+    );
+    let send = |m: message::Message| {
+        let mut buf = Vec::new();
+        message::encode(&m, &mut buf);
+        broker.send(&buf).unwrap();
+    };
+    let frame_at = |ts: u64, byte: u8| message::Message::Frame {
+        frame: data_frame(0x100, &[byte]),
+        timestamp: ts,
+        own: false,
+    };
+    let stats = message::Stats {
+        frames: 3,
+        now_ns: 90,
+        ..message::Stats::default()
+    };
+
+    // While stats() waits for its reply: a Welcome is taken, frames are queued.
+    send(message::Message::Welcome(message::Welcome {
+        participant: 4,
+        now_ns: 50,
+        virtual_time: true,
+        bitrate: 1_000_000,
+        data_bitrate: 4_000_000,
+    }));
+    send(frame_at(70, 1));
+    send(message::Message::SetTime(1));
+    send(frame_at(80, 2));
+    send(message::Message::StatsReply(stats));
+    assert_eq!(client.stats().unwrap(), stats);
+    assert_eq!(client.participant(), 4);
+    assert_eq!(client.now().0, 50, "queued frames do not move the clock");
+    for (ts, byte) in [(70, 1), (80, 2)] {
+        let r = client
+            .recv_timeout(Duration::from_secs(1))
+            .unwrap()
+            .unwrap();
+        assert_eq!((r.timestamp.0, frame::payload(&r.frame)), (ts, &[byte][..]));
+    }
+
+    // While recv() waits: a frame moves the clock; an Error is the refusal, in both.
+    send(frame_at(120, 3));
+    let r = client
+        .recv_timeout(Duration::from_secs(1))
+        .unwrap()
+        .unwrap();
+    assert_eq!((r.timestamp.0, client.now().0), (120, 120));
+    send(message::Message::Error("not now".into()));
+    let e = client.recv_timeout(Duration::from_secs(1)).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        format!("bus 'virtual:{name}': malformed message from the broker: broker refused: not now")
+    );
+    send(message::Message::Error("nor now".into()));
+    let e = client.stats().unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        format!("bus 'virtual:{name}': malformed message from the broker: broker refused: nor now")
+    );
+    drop(broker);
+    let _ = std::fs::remove_file(&path);
+}
