@@ -509,6 +509,19 @@ fn probability(p: Option<f64>) -> Result<f64, FaultSpecError> {
     }
 }
 
+/// A count of at least one (default 1) and at most `max`: duplicate copies, corrupted
+/// bits. Zero would make the fault a no-op that still claims to act.
+fn count(field: &'static str, value: Option<u32>, max: u32) -> Result<u32, FaultSpecError> {
+    let n = value.unwrap_or(1);
+    if !(1..=max).contains(&n) {
+        return Err(FaultSpecError::Invalid {
+            field,
+            what: format!("{n}: must be 1 to {max}"),
+        });
+    }
+    Ok(n)
+}
+
 impl TryFrom<FaultSpec> for Fault {
     type Error = FaultSpecError;
 
@@ -576,33 +589,15 @@ impl TryFrom<FaultSpec> for Fault {
                     probability: p,
                 }
             }
-            FaultKind::Duplicate => {
-                let copies = spec.copies.unwrap_or(1);
-                if !(1..=100).contains(&copies) {
-                    return Err(FaultSpecError::Invalid {
-                        field: "copies",
-                        what: format!("{copies}: must be 1 to 100"),
-                    });
-                }
-                Action::Duplicate {
-                    copies,
-                    probability: p,
-                }
-            }
+            FaultKind::Duplicate => Action::Duplicate {
+                copies: count("copies", spec.copies, 100)?,
+                probability: p,
+            },
             FaultKind::Reorder => Action::Reorder { probability: p },
-            FaultKind::Corrupt => {
-                let bits = spec.bits.unwrap_or(1);
-                if !(1..=512).contains(&bits) {
-                    return Err(FaultSpecError::Invalid {
-                        field: "bits",
-                        what: format!("{bits}: must be 1 to 512"),
-                    });
-                }
-                Action::Corrupt {
-                    bits,
-                    probability: p,
-                }
-            }
+            FaultKind::Corrupt => Action::Corrupt {
+                bits: count("bits", spec.bits, 512)?,
+                probability: p,
+            },
             FaultKind::Freeze => Action::Freeze,
             FaultKind::Silence => Action::Silence,
             FaultKind::Flood => {

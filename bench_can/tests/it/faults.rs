@@ -655,6 +655,18 @@ fn invalid_specs_are_typed_errors_naming_the_field() {
             "bits: 0: must be 1 to 512",
         ),
         (
+            r#"{ kind = "corrupt", bits = 513 }"#,
+            "bits: 513: must be 1 to 512",
+        ),
+        (
+            r#"{ kind = "duplicate", copies = 0 }"#,
+            "copies: 0: must be 1 to 100",
+        ),
+        (
+            r#"{ kind = "duplicate", copies = 101 }"#,
+            "copies: 101: must be 1 to 100",
+        ),
+        (
             r#"{ kind = "drop", every = 2, probabilty = 0.5 }"#,
             "unknown field `probabilty`",
         ),
