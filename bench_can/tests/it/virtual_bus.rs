@@ -576,7 +576,9 @@ fn a_client_takes_unasked_messages_the_same_way_in_recv_and_stats() {
     send(message::Message::StatsReply(stats));
     assert_eq!(client.stats().unwrap(), stats);
     assert_eq!(client.participant(), 4);
-    assert_eq!(client.now().0, 50, "queued frames do not move the clock");
+    // As it always was: a frame queued while stats() waits does not move the clock
+    // (one that arrives in recv() or in a batch does). Pinned here, not endorsed.
+    assert_eq!(client.now().0, 50);
     for (ts, byte) in [(70, 1), (80, 2)] {
         let r = client
             .recv_timeout(Duration::from_secs(1))
