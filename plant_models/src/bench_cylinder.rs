@@ -100,10 +100,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, ParamDoc, Validator};
-use crate::faults::{
-    ActuatorFaultTargets, FaultClass, FaultError, FaultKind, FaultTargetSpec, SupplyFault,
-    check_target, supply_target,
-};
+use crate::faults::{FaultClass, FaultError, FaultKind, FaultTargetSpec, HydraulicFaults};
 use crate::hydraulics::circuit::substeps;
 use crate::hydraulics::{
     Actuator, ActuatorParams, AmplifierParams, AntiCavitationParams, CylinderParams,
@@ -355,7 +352,8 @@ pub struct BenchCylinder {
     params: BenchCylinderParams,
     act: Actuator,
     supply: Supply,
-    supply_fault: SupplyFault,
+    /// `<name>.valve`, `<name>.cylinder` and `supply`.
+    faults: HydraulicFaults,
     x: f64,
     v: f64,
     f_ext: f64,
@@ -363,8 +361,6 @@ pub struct BenchCylinder {
     time: f64,
     ports: PortSpec,
     outputs: [f64; 6],
-    /// `<name>.valve` and `<name>.cylinder`.
-    act_targets: ActuatorFaultTargets,
 }
 
 impl BenchCylinder {
@@ -457,7 +453,7 @@ impl BenchCylinder {
         let act = Actuator::new(&params.actuator());
         let mut s = Self {
             supply: Supply::from(&params.supply),
-            supply_fault: SupplyFault::default(),
+            faults: HydraulicFaults::new([n.as_str()]),
             act,
             x: 0.0,
             v: 0.0,
@@ -466,7 +462,6 @@ impl BenchCylinder {
             time: 0.0,
             ports,
             outputs: [0.0; 6],
-            act_targets: ActuatorFaultTargets::new(n),
             params,
         };
         s.reset();
@@ -504,7 +499,7 @@ impl BenchCylinder {
 
     /// The supply pressures in force (after a supply-drop fault).
     pub fn supply(&self) -> Supply {
-        self.supply_fault.apply(self.supply)
+        self.faults.supply(self.supply)
     }
 
     /// Jacobian of `(x, v, e1, e2)' ` at the current state, spool and load: for modal
@@ -572,13 +567,6 @@ impl BenchCylinder {
             self.act.spool_opening(),
         ];
     }
-
-    /// The valve and cylinder targets, then the supply.
-    fn targets(&self) -> Vec<FaultTargetSpec> {
-        let mut t = self.act_targets.specs().to_vec();
-        t.push(supply_target());
-        t
-    }
 }
 
 impl Plant for BenchCylinder {
@@ -596,8 +584,7 @@ impl Plant for BenchCylinder {
         self.v = 0.0;
         self.f_ext = p.initial.external_force;
         self.time = 0.0;
-        self.supply_fault.reset();
-        *self.act.faults_mut() = Default::default();
+        self.faults.clear_all([&mut self.act]);
         let level = p
             .initial
             .pressure_level
@@ -658,31 +645,23 @@ impl Plant for BenchCylinder {
     }
 
     fn fault_targets(&self) -> Vec<FaultTargetSpec> {
-        self.targets()
+        self.faults.targets()
     }
 
     fn set_fault(&mut self, target: &str, kind: FaultKind) -> Result<(), FaultError> {
-        kind.validate()?;
-        check_target(&self.targets(), target, kind.class())?;
-        if self.supply_fault.set(kind) {
-            return Ok(());
-        }
-        let spool_now = self.act.spool_opening();
-        ActuatorFaultTargets::set(self.act.faults_mut(), spool_now, kind);
-        Ok(())
+        self.faults.set([&mut self.act], target, kind)
     }
 
     fn clear_fault(&mut self, target: &str, class: FaultClass) -> Result<bool, FaultError> {
-        check_target(&self.targets(), target, class)?;
-        if let Some(was) = self.supply_fault.clear(class) {
-            return Ok(was);
-        }
-        Ok(ActuatorFaultTargets::clear(self.act.faults_mut(), class))
+        self.faults.clear([&mut self.act], target, class)
     }
 
     fn clear_all_faults(&mut self) {
-        *self.act.faults_mut() = Default::default();
-        self.supply_fault.reset();
+        self.faults.clear_all([&mut self.act]);
+    }
+
+    fn active_faults(&self) -> Vec<(String, FaultKind)> {
+        self.faults.active([&self.act])
     }
 
     fn reseed(&mut self, seed: u64) {
@@ -691,12 +670,5 @@ impl Plant for BenchCylinder {
 
     fn seed(&self) -> u64 {
         self.params.seed
-    }
-
-    fn active_faults(&self) -> Vec<(String, FaultKind)> {
-        let mut out = Vec::new();
-        self.act_targets.active(self.act.faults(), &mut out);
-        self.supply_fault.active(&mut out);
-        out
     }
 }

@@ -8,7 +8,7 @@ use rapier3d_f64::math::Vector;
 use rapier3d_f64::prelude::MassProperties;
 
 use crate::config::{ConfigError, FieldError, ParamDoc};
-use crate::faults::{ActuatorFaultTargets, SupplyFault};
+use crate::faults::HydraulicFaults;
 use crate::hydraulics::{Actuator, Supply};
 use crate::multibody::{MultibodyModel, MultibodyWorld, TreeDynamics, WorldOptions};
 use crate::plant::Plant;
@@ -170,7 +170,6 @@ impl Excavator {
             .into_iter()
             .map(|geo| Cyl {
                 act: Actuator::new(&params.cylinders[&geo.name].actuator()),
-                targets: ActuatorFaultTargets::new(&geo.name),
                 geo,
                 force: zero_force(),
                 x: 0.0,
@@ -227,6 +226,7 @@ impl Excavator {
         let n_cyl = cyls.len();
         let soil = SoilModel::new(&params.soil);
         let ground = params.ground.shape();
+        let faults = HydraulicFaults::new(cyls.iter().map(|c| c.geo.name.as_str()));
         let mut s = Self {
             supply: Supply::from(&params.supply),
             params,
@@ -240,7 +240,7 @@ impl Excavator {
             outputs: vec![0.0; n_out],
             f_ext: vec![0.0; n_cyl],
             time: 0.0,
-            supply_fault: SupplyFault::default(),
+            faults,
             soil,
             ground,
             edge,

@@ -33,7 +33,7 @@ mod step;
 use parry3d_f64::shape::HalfSpace;
 use rapier3d_f64::math::{Pose, Vector};
 
-use crate::faults::{ActuatorFaultTargets, FaultTargetSpec, SupplyFault, supply_target};
+use crate::faults::HydraulicFaults;
 use crate::hydraulics::{Actuator, RodForce, Supply};
 use crate::multibody::{
     Frame, MultibodyModel, MultibodyWorld, TreeDynamics, TreeState, WorldOptions,
@@ -60,7 +60,6 @@ pub const NAME: &str = "excavator";
 struct Cyl {
     geo: CylinderGeometry,
     act: Actuator,
-    targets: ActuatorFaultTargets,
     force: RodForce,
     x: f64,
     v: f64,
@@ -80,7 +79,8 @@ pub struct Excavator {
     outputs: Vec<f64>,
     f_ext: Vec<f64>,
     time: f64,
-    supply_fault: SupplyFault,
+    /// Every cylinder's valve and cylinder faults, and the supply's.
+    faults: HydraulicFaults,
     soil: SoilModel,
     ground: (HalfSpace, Pose),
     edge: Frame,
@@ -186,14 +186,7 @@ impl Excavator {
 
     /// The supply pressures in force (after a supply-drop fault).
     pub fn supply(&self) -> Supply {
-        self.supply_fault.apply(self.supply)
-    }
-
-    fn targets(&self) -> Vec<FaultTargetSpec> {
-        let mut t: Vec<FaultTargetSpec> =
-            self.cyls.iter().flat_map(|c| c.targets.specs()).collect();
-        t.push(supply_target());
-        t
+        self.faults.supply(self.supply)
     }
 
     /// The joint angles, rates and chamber volumes of the coupled state.

@@ -1,9 +1,7 @@
 //! The [`Plant`] impl: reset to the static balance, the step (spools exact, one ROS2 step
 //! of the coupled state per sub-step, soil before and after), and the physical faults.
 
-use crate::faults::{
-    ActuatorFaultTargets, FaultClass, FaultError, FaultKind, FaultTargetSpec, check_target,
-};
+use crate::faults::{FaultClass, FaultError, FaultKind, FaultTargetSpec};
 use crate::hydraulics::circuit::substeps;
 use crate::multibody::MultibodyWorld;
 use crate::plant::{Plant, PortSpec, StepError};
@@ -50,7 +48,8 @@ impl Plant for Excavator {
         self.world = MultibodyWorld::new(&self.model, self.gravity, self.opts, &self.initial_q);
         self.time = 0.0;
         self.f_ext.fill(0.0);
-        self.supply_fault.reset();
+        self.faults
+            .clear_all(self.cyls.iter_mut().map(|c| &mut c.act));
         self.soil_state = SoilState::default();
         self.events.clear();
         self.event_count = 0;
@@ -72,7 +71,6 @@ impl Plant for Excavator {
             let x = k.l - c.geo.closed_length;
             // static balance: J F + tau_g = 0 at the cylinder's joint
             let hold = -tau[c.geo.joint] / k.jac;
-            *c.act.faults_mut() = Default::default();
             c.act.reset(x, hold, level);
             let e = c.act.chamber_volumes();
             self.y[2 * n + 2 * i] = e[0];
@@ -175,52 +173,26 @@ impl Plant for Excavator {
     }
 
     fn fault_targets(&self) -> Vec<FaultTargetSpec> {
-        self.targets()
+        self.faults.targets()
     }
 
     fn set_fault(&mut self, target: &str, kind: FaultKind) -> Result<(), FaultError> {
-        kind.validate()?;
-        check_target(&self.targets(), target, kind.class())?;
-        if self.supply_fault.set(kind) {
-            return Ok(());
-        }
-        let c = self
-            .cyls
-            .iter_mut()
-            .find(|c| c.targets.owns(target))
-            .expect("check_target found it");
-        let spool = c.act.spool_opening();
-        ActuatorFaultTargets::set(c.act.faults_mut(), spool, kind);
-        Ok(())
+        let acts = self.cyls.iter_mut().map(|c| &mut c.act);
+        self.faults.set(acts, target, kind)
     }
 
     fn clear_fault(&mut self, target: &str, class: FaultClass) -> Result<bool, FaultError> {
-        check_target(&self.targets(), target, class)?;
-        if let Some(was) = self.supply_fault.clear(class) {
-            return Ok(was);
-        }
-        let c = self
-            .cyls
-            .iter_mut()
-            .find(|c| c.targets.owns(target))
-            .expect("check_target found it");
-        Ok(ActuatorFaultTargets::clear(c.act.faults_mut(), class))
+        let acts = self.cyls.iter_mut().map(|c| &mut c.act);
+        self.faults.clear(acts, target, class)
     }
 
     fn clear_all_faults(&mut self) {
-        for c in &mut self.cyls {
-            *c.act.faults_mut() = Default::default();
-        }
-        self.supply_fault.reset();
+        self.faults
+            .clear_all(self.cyls.iter_mut().map(|c| &mut c.act));
     }
 
     fn active_faults(&self) -> Vec<(String, FaultKind)> {
-        let mut out = Vec::new();
-        for c in &self.cyls {
-            c.targets.active(c.act.faults(), &mut out);
-        }
-        self.supply_fault.active(&mut out);
-        out
+        self.faults.active(self.cyls.iter().map(|c| &c.act))
     }
 
     fn reseed(&mut self, seed: u64) {

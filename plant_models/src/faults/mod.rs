@@ -8,9 +8,8 @@
 //! third-party plant gets bias, drift, noise, stuck and dropout for free. Valve, supply and
 //! leakage faults change the physics and live inside the plant
 //! ([`ActuatorFaults`](crate::hydraulics::ActuatorFaults)); the layer forwards them. A
-//! plant with several valve-controlled cylinders names their targets with one
-//! [`ActuatorFaultTargets`] each (`<cyl>.valve`, `<cyl>.cylinder`) plus the shared
-//! [`supply_target`], and checks requests with [`check_target`] (the excavator does).
+//! hydraulic plant switches them with one [`HydraulicFaults`]: per cylinder `<cyl>.valve`
+//! and `<cyl>.cylinder`, and the shared `supply` (both built-in plants do).
 //!
 //! The runner switches faults on and off between steps, at any time, with
 //! [`Plant::set_fault`](crate::Plant::set_fault) and
@@ -50,7 +49,7 @@
 //! | `kind.rs` | the faults and their classes, as fault schedules write them; parameter checks |
 //! | `sensor.rs` | [`SensorFaultLayer`]: what a sensor reports, for any plant |
 //! | `physical.rs` | the targets inside a hydraulic plant: per cylinder, and the supply |
-//! | `switching.rs` | a set/clear request checked against a plant's targets |
+//! | `switching.rs` | a set/clear request checked against a plant's targets; [`HydraulicFaults`] |
 
 mod kind;
 mod physical;
@@ -60,7 +59,7 @@ mod switching;
 pub use kind::{DropoutMode, FaultClass, FaultKind};
 pub use physical::{ActuatorFaultTargets, SupplyFault, supply_target};
 pub use sensor::SensorFaultLayer;
-pub use switching::check_target;
+pub use switching::{HydraulicFaults, check_target};
 
 /// A target a plant accepts faults on, and which classes.
 #[derive(Debug, Clone, PartialEq)]
