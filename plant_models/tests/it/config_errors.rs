@@ -154,3 +154,93 @@ fn the_fixture_file_is_the_built_in_defaults() {
     assert_eq!(from_file, BenchCylinderParams::default());
     from_file.validate().unwrap();
 }
+
+/// The errors of a table that embeds an actuator's sections beside its own fields (the
+/// bench rig's top level, an excavator cylinder): unknown keys list every field in order,
+/// wrong types and bad values name their line and field, missing fields are named, from a
+/// file and from an override alike.
+#[test]
+fn tables_with_actuator_sections_keep_their_errors() {
+    let bench = |text: &str, overrides: &[&str]| {
+        let doc = ParamDoc::from_text("b.toml", text)
+            .and_then(|d| d.with_overrides(overrides))
+            .unwrap();
+        Registry::with_builtins()
+            .create("bench_cylinder", &doc)
+            .err()
+            .unwrap()
+            .to_string()
+    };
+    let excavator = |text: &str, overrides: &[&str]| {
+        let doc = ParamDoc::from_text("<e>", text)
+            .and_then(|d| d.with_overrides(overrides))
+            .unwrap();
+        Registry::with_builtins()
+            .create("excavator", &doc)
+            .err()
+            .unwrap()
+            .to_string()
+    };
+    let cases = [
+        (
+            bench("seed = 1\nbogus = 2\n", &[]),
+            "b.toml:2: bogus: unknown field `bogus`, expected one of `name`, `seed`, `supply`, \
+             `amplifier`, `valve`, `cylinder`, `friction`, `relief`, `anti_cavitation`, `load`, \
+             `initial`, `solver`",
+        ),
+        (
+            bench("[load]\nmoving_mass = \"heavy\"\n", &[]),
+            "b.toml:2: load.moving_mass: invalid type: string \"heavy\", expected f64",
+        ),
+        (
+            bench("[relief]\ncracking_pressure = true\n", &[]),
+            "b.toml:2: relief.cracking_pressure: invalid type: boolean `true`, expected f64",
+        ),
+        (
+            bench("name = 3\n", &[]),
+            "b.toml:1: name: invalid type: integer `3`, expected a string",
+        ),
+        (
+            bench("[cylinder]\nstroke = -1.0\n", &[]),
+            "b.toml:2: cylinder.stroke: must be > 0, got -1",
+        ),
+        (
+            bench("", &["bogus.x = 1"]),
+            "override `bogus.x = 1`: bogus.x: unknown field `bogus`, expected one of `name`, \
+             `seed`, `supply`, `amplifier`, `valve`, `cylinder`, `friction`, `relief`, \
+             `anti_cavitation`, `load`, `initial`, `solver`",
+        ),
+        (
+            bench("", &["valve.bogus = 1"]),
+            "override `valve.bogus = 1`: valve.bogus: unknown field `bogus`, expected one of \
+             `natural_frequency`, `damping`, `spool_gain`, `spool_stroke`, `rated_flow`, \
+             `rated_pressure_drop`, `laminar_transition_pressure`, `overlap`, `edge_leakage`, \
+             `flow_gain_curve`",
+        ),
+        (
+            excavator("[cylinders.boom]\nbogus = 1\n", &[]),
+            "<e>:1: cylinders: cylinders.boom: unknown field `bogus`, expected one of `enabled`, \
+             `base_pin`, `rod_pin`, `dead_length`, `initial_position`, `amplifier`, `valve`, \
+             `cylinder`, `friction`, `relief`, `anti_cavitation`",
+        ),
+        (
+            excavator("[cylinders.stick]\nbase_pin = \"arm_cyl_base_pin\"\n", &[]),
+            "<e>:1: cylinders: cylinders.stick: missing field `rod_pin`",
+        ),
+        (
+            excavator("[cylinders.boom.friction]\ncoulomb = \"a lot\"\n", &[]),
+            "<e>:1: cylinders: cylinders.boom: invalid type: string \"a lot\", expected f64",
+        ),
+        (
+            excavator("", &["cylinders.arm.valve.damping = -1.0"]),
+            "override `cylinders.arm.valve.damping = -1.0`: cylinders.arm.valve.damping: \
+             must be > 0, got -1",
+        ),
+    ];
+    for (got, want) in &cases {
+        println!("{got}");
+    }
+    for (got, want) in cases {
+        assert_eq!(got, want);
+    }
+}
