@@ -99,13 +99,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ConfigError, ParamDoc, Validator};
+use crate::config::{ConfigError, ParamDoc, Validator, embeds_sections};
 use crate::faults::{FaultClass, FaultError, FaultKind, FaultTargetSpec, HydraulicFaults};
 use crate::hydraulics::circuit::substeps;
-use crate::hydraulics::{
-    Actuator, ActuatorParams, AmplifierParams, AntiCavitationParams, CylinderParams,
-    FrictionParams, ReliefParams, Supply, SupplyParams, ValveParams,
-};
+use crate::hydraulics::{Actuator, ActuatorParams, Supply, SupplyParams};
 use crate::plant::{Plant, PortSpec, StepError, Unit};
 use crate::solver::{Stage, ros2_step};
 
@@ -116,8 +113,13 @@ pub const NAME: &str = "bench_cylinder";
 pub const G0: f64 = 9.81;
 
 /// All parameters of the bench rig. See the [module docs](self).
+///
+/// The actuator's sections (`amplifier`, `valve`, `cylinder`, ...) stand in the file beside
+/// the rig's own (`load`, `initial`, ...), so the struct carries them as one
+/// [`ActuatorParams`] at its own level ([`EmbedsSections`](crate::config::EmbedsSections))
+/// and derefs to it: `params.cylinder` reads as the file does.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(remote = "Self", default, deny_unknown_fields)]
 pub struct BenchCylinderParams {
     /// Cylinder name, the prefix of every port (`bucket.position`).
     pub name: String,
@@ -125,18 +127,9 @@ pub struct BenchCylinderParams {
     pub seed: u64,
     /// Supply.
     pub supply: SupplyParams,
-    /// Amplifier.
-    pub amplifier: AmplifierParams,
-    /// Valve.
-    pub valve: ValveParams,
-    /// Cylinder.
-    pub cylinder: CylinderParams,
-    /// Friction.
-    pub friction: FrictionParams,
-    /// Port reliefs.
-    pub relief: ReliefParams,
-    /// Make-up valves.
-    pub anti_cavitation: AntiCavitationParams,
+    /// Amplifier, valve, cylinder, friction, port reliefs and make-up valves.
+    #[serde(flatten, skip_deserializing)]
+    pub actuator: ActuatorParams,
     /// The lumped load.
     pub load: LoadParams,
     /// Initial state.
@@ -151,18 +144,17 @@ impl Default for BenchCylinderParams {
             name: "bucket".to_owned(),
             seed: 0,
             supply: SupplyParams::default(),
-            amplifier: AmplifierParams::default(),
-            valve: ValveParams::default(),
-            cylinder: CylinderParams::default(),
-            friction: FrictionParams::default(),
-            relief: ReliefParams::default(),
-            anti_cavitation: AntiCavitationParams::default(),
+            actuator: ActuatorParams::default(),
             load: LoadParams::default(),
             initial: InitialParams::default(),
             solver: SolverParams::default(),
         }
     }
 }
+
+embeds_sections!(BenchCylinderParams {
+    "name", "seed", "supply"; actuator: ActuatorParams; "load", "initial", "solver"
+});
 
 /// The lumped load (`[load]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -259,7 +251,7 @@ impl BenchCylinderParams {
             );
         }
         v.section("supply", |v| self.supply.validate(v));
-        self.actuator().validate(&mut v);
+        self.actuator.validate(&mut v);
         v.section("load", |v| {
             v.positive("moving_mass", self.load.moving_mass);
             v.non_negative("rod_mass", self.load.rod_mass);
@@ -294,16 +286,9 @@ impl BenchCylinderParams {
         v.finish()
     }
 
-    /// The actuator's parameters.
+    /// A copy of the actuator's parameters ([`Self::actuator`]).
     pub fn actuator(&self) -> ActuatorParams {
-        ActuatorParams {
-            amplifier: self.amplifier.clone(),
-            valve: self.valve.clone(),
-            cylinder: self.cylinder.clone(),
-            friction: self.friction.clone(),
-            relief: self.relief.clone(),
-            anti_cavitation: self.anti_cavitation.clone(),
-        }
+        self.actuator.clone()
     }
 }
 
@@ -450,7 +435,7 @@ impl BenchCylinder {
                 )
             })
             .expect("bench ports are distinct");
-        let act = Actuator::new(&params.actuator());
+        let act = Actuator::new(&params.actuator);
         let mut s = Self {
             supply: Supply::from(&params.supply),
             faults: HydraulicFaults::new([n.as_str()]),

@@ -169,7 +169,7 @@ impl Excavator {
         let cyls: Vec<Cyl> = geos
             .into_iter()
             .map(|geo| Cyl {
-                act: Actuator::new(&params.cylinders[&geo.name].actuator()),
+                act: Actuator::new(&params.cylinders[&geo.name].actuator),
                 geo,
                 force: zero_force(),
                 x: 0.0,

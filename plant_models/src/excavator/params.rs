@@ -7,11 +7,8 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Deserializer, Serialize};
 
 use crate::bench_cylinder::SolverParams;
-use crate::config::{FieldError, Validator};
-use crate::hydraulics::{
-    ActuatorParams, AmplifierParams, AntiCavitationParams, CylinderParams, FrictionParams,
-    ReliefParams, SupplyParams, ValveParams,
-};
+use crate::config::{FieldError, Validator, embeds_sections, merge};
+use crate::hydraulics::{ActuatorParams, CylinderParams, FrictionParams, SupplyParams};
 use crate::soil::{GroundParams, SoilParams};
 
 /// All parameters. See the [module docs](super) and `fixtures/plants/excavator.toml`.
@@ -120,8 +117,13 @@ pub struct InitialParams {
 }
 
 /// One cylinder (`[cylinders.NAME]`): attachment and hydraulics.
+///
+/// The actuator's sections (`valve`, `cylinder`, ...) are sub-tables of the cylinder's table,
+/// so the struct carries them as one [`ActuatorParams`] at its own level
+/// ([`EmbedsSections`](crate::config::EmbedsSections)) and derefs to it, as
+/// `BenchCylinderParams` does.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(remote = "Self", deny_unknown_fields)]
 pub struct CylinderSpec {
     /// Set to false to remove a built-in cylinder.
     #[serde(default = "yes")]
@@ -135,24 +137,10 @@ pub struct CylinderSpec {
     pub dead_length: f64,
     /// Rod position at reset, m (0 = retracted).
     pub initial_position: f64,
-    /// Amplifier.
-    #[serde(default)]
-    pub amplifier: AmplifierParams,
-    /// Valve.
-    #[serde(default)]
-    pub valve: ValveParams,
-    /// Cylinder (bore, rod, stroke, volumes, stops).
-    #[serde(default)]
-    pub cylinder: CylinderParams,
-    /// Seal friction.
-    #[serde(default)]
-    pub friction: FrictionParams,
-    /// Port reliefs.
-    #[serde(default)]
-    pub relief: ReliefParams,
-    /// Make-up valves.
-    #[serde(default)]
-    pub anti_cavitation: AntiCavitationParams,
+    /// Amplifier, valve, cylinder (bore, rod, stroke, volumes, stops), seal friction, port
+    /// reliefs and make-up valves; each sub-table optional.
+    #[serde(flatten, skip_deserializing)]
+    pub actuator: ActuatorParams,
 }
 
 fn yes() -> bool {
@@ -160,18 +148,16 @@ fn yes() -> bool {
 }
 
 impl CylinderSpec {
-    /// The actuator's parameters.
+    /// A copy of the actuator's parameters ([`Self::actuator`]).
     pub fn actuator(&self) -> ActuatorParams {
-        ActuatorParams {
-            amplifier: self.amplifier.clone(),
-            valve: self.valve.clone(),
-            cylinder: self.cylinder.clone(),
-            friction: self.friction.clone(),
-            relief: self.relief.clone(),
-            anti_cavitation: self.anti_cavitation.clone(),
-        }
+        self.actuator.clone()
     }
 }
+
+embeds_sections!(CylinderSpec {
+    "enabled", "base_pin", "rod_pin", "dead_length", "initial_position";
+    actuator: ActuatorParams;
+});
 
 /// The built-in cylinders (`fixtures/plants/excavator.toml` writes them out; the sources are
 /// in `excavator_urdf/README.md`).
@@ -184,12 +170,11 @@ pub fn default_cylinders() -> BTreeMap<String, CylinderSpec> {
                 rod_pin: rod.to_owned(),
                 dead_length: dead,
                 initial_position: x0,
-                amplifier: AmplifierParams::default(),
-                valve: ValveParams::default(),
-                cylinder: cyl,
-                friction: fr,
-                relief: ReliefParams::default(),
-                anti_cavitation: AntiCavitationParams::default(),
+                actuator: ActuatorParams {
+                    cylinder: cyl,
+                    friction: fr,
+                    ..ActuatorParams::default()
+                },
             }
         };
     let seals = |coulomb: f64, stat: f64| FrictionParams {
@@ -245,17 +230,6 @@ pub fn default_cylinders() -> BTreeMap<String, CylinderSpec> {
     m
 }
 
-fn merge_tables(base: &mut toml::Table, over: toml::Table) {
-    for (k, v) in over {
-        match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_tables(b, o),
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
-    }
-}
-
 fn merge_cylinders<'de, D: Deserializer<'de>>(
     d: D,
 ) -> Result<BTreeMap<String, CylinderSpec>, D::Error> {
@@ -267,8 +241,8 @@ fn merge_cylinders<'de, D: Deserializer<'de>>(
             Some(spec) => toml::Table::try_from(spec).map_err(D::Error::custom)?,
             None => toml::Table::new(),
         };
-        merge_tables(&mut base, table);
-        let spec = CylinderSpec::deserialize(toml::Value::Table(base))
+        merge(&mut base, table);
+        let spec = <CylinderSpec as Deserialize>::deserialize(toml::Value::Table(base))
             .map_err(|e| D::Error::custom(format!("cylinders.{name}: {}", e.message())))?;
         out.insert(name, spec);
     }
@@ -316,7 +290,7 @@ impl ExcavatorParams {
             for (name, c) in self.cylinders.iter().filter(|(_, c)| c.enabled) {
                 v.section(name, |v| {
                     v.positive("dead_length", c.dead_length);
-                    c.actuator().validate(v);
+                    c.actuator.validate(v);
                     let st = c.cylinder.stroke;
                     if st.is_finite() && st > 0.0 {
                         v.in_range("initial_position", c.initial_position, 0.0, st);

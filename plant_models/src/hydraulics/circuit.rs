@@ -34,6 +34,7 @@
 //! See [`valve`](super::valve), [`cylinder`](super::cylinder), [`relief`](super::relief)
 //! and [`friction`](super::friction) for each term, its parameters and their sources.
 
+use serde::de::MapAccess;
 use serde::{Deserialize, Serialize};
 
 use super::amplifier::{Amplifier, AmplifierParams};
@@ -41,7 +42,7 @@ use super::cylinder::{ChamberPressure, Cylinder, CylinderParams};
 use super::friction::FrictionParams;
 use super::relief::{AntiCavitationParams, AntiCavitationValve, ReliefParams, ReliefValve};
 use super::valve::{Metering, Spool, ValveParams};
-use crate::config::Validator;
+use crate::config::{Sections, Validator};
 use crate::solver::{SingularMatrix, Stage, ros2_step};
 
 /// Supply parameters (`[supply]`).
@@ -115,6 +116,34 @@ pub struct ActuatorParams {
     pub relief: ReliefParams,
     /// Make-up check valves (both chambers).
     pub anti_cavitation: AntiCavitationParams,
+}
+
+impl Sections for ActuatorParams {
+    const SECTIONS: &'static [&'static str] = &[
+        "amplifier",
+        "valve",
+        "cylinder",
+        "friction",
+        "relief",
+        "anti_cavitation",
+    ];
+
+    fn read_section<'de, A: MapAccess<'de>>(
+        &mut self,
+        key: &str,
+        map: &mut A,
+    ) -> Result<(), A::Error> {
+        match key {
+            "amplifier" => self.amplifier = map.next_value()?,
+            "valve" => self.valve = map.next_value()?,
+            "cylinder" => self.cylinder = map.next_value()?,
+            "friction" => self.friction = map.next_value()?,
+            "relief" => self.relief = map.next_value()?,
+            "anti_cavitation" => self.anti_cavitation = map.next_value()?,
+            other => unreachable!("`{other}` is not in SECTIONS"),
+        }
+        Ok(())
+    }
 }
 
 impl ActuatorParams {

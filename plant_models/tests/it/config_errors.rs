@@ -1,5 +1,7 @@
 //! Bad parameter input gets a clear error naming the file, the line and the field.
 
+use plant_models::config::EmbedsSections;
+use plant_models::excavator::{CylinderSpec, default_cylinders};
 use plant_models::{BenchCylinderParams, ParamDoc, Registry, RegistryError};
 
 use crate::common::{bench_file, fixtures};
@@ -237,10 +239,39 @@ fn tables_with_actuator_sections_keep_their_errors() {
              must be > 0, got -1",
         ),
     ];
-    for (got, want) in &cases {
+    for (got, _) in &cases {
         println!("{got}");
     }
     for (got, want) in cases {
         assert_eq!(got, want);
     }
+}
+
+/// The key lists the tables with actuator sections refuse unknown keys with are the keys
+/// they write, and what they write reads back the same.
+#[test]
+fn tables_with_actuator_sections_round_trip_and_list_their_keys() {
+    fn keys<T: serde::Serialize + EmbedsSections>(t: &T) {
+        let table = toml::Table::try_from(t).unwrap();
+        let mut written: Vec<&str> = table.keys().map(String::as_str).collect();
+        let mut listed = T::fields().to_vec();
+        written.sort_unstable();
+        listed.sort_unstable();
+        assert_eq!(written, listed, "{}", T::NAME);
+    }
+    let bench = BenchCylinderParams {
+        seed: 5,
+        ..BenchCylinderParams::default()
+    };
+    keys(&bench);
+    let text = toml::to_string(&bench).unwrap();
+    let back: BenchCylinderParams = ParamDoc::from_text("b.toml", text)
+        .unwrap()
+        .deserialize()
+        .unwrap();
+    assert_eq!(back, bench);
+    let boom: CylinderSpec = default_cylinders()["boom"].clone();
+    keys(&boom);
+    let back: CylinderSpec = toml::from_str(&toml::to_string(&boom).unwrap()).unwrap();
+    assert_eq!(back, boom);
 }
