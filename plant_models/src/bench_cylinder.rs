@@ -351,12 +351,9 @@ pub struct BenchCylinder {
 impl BenchCylinder {
     /// Builds the rig from parameters (validated; errors name the field, file `<parameters>`).
     pub fn new(params: BenchCylinderParams) -> Result<Self, ConfigError> {
-        params.validate().map_err(|e| ConfigError {
-            file: "<parameters>".to_owned(),
-            line: None,
-            field: e.field,
-            message: e.message,
-        })?;
+        params
+            .validate()
+            .map_err(|e| ConfigError::in_parameters(e.field, e.message))?;
         Ok(Self::new_validated(params))
     }
 

@@ -54,6 +54,19 @@ pub struct ConfigError {
     pub message: String,
 }
 
+impl ConfigError {
+    /// A bad field of parameters given as a struct rather than read from a file: file
+    /// `<parameters>`, no line.
+    pub fn in_parameters(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            file: "<parameters>".to_owned(),
+            line: None,
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+}
+
 impl fmt::Display for ConfigError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}", self.file)?;

@@ -122,37 +122,52 @@ impl PortSpec {
 
     /// Declares the next input. Names are unique across inputs *and* outputs.
     pub fn input(
-        mut self,
+        self,
         name: impl Into<String>,
         unit: Unit,
         description: impl Into<String>,
         range: Option<(f64, f64)>,
     ) -> Result<Self, DuplicatePort> {
-        let name = name.into();
-        self.check_unique(&name)?;
-        self.inputs.push(Port {
-            name,
+        self.declare(
+            |s| &mut s.inputs,
+            name.into(),
             unit,
-            description: description.into(),
+            description.into(),
             range,
-        });
-        Ok(self)
+        )
     }
 
     /// Declares the next output.
     pub fn output(
-        mut self,
+        self,
         name: impl Into<String>,
         unit: Unit,
         description: impl Into<String>,
         range: Option<(f64, f64)>,
     ) -> Result<Self, DuplicatePort> {
-        let name = name.into();
+        self.declare(
+            |s| &mut s.outputs,
+            name.into(),
+            unit,
+            description.into(),
+            range,
+        )
+    }
+
+    /// Appends a port to the list `to` picks, once its name is known to be new.
+    fn declare(
+        mut self,
+        to: fn(&mut Self) -> &mut Vec<Port>,
+        name: String,
+        unit: Unit,
+        description: String,
+        range: Option<(f64, f64)>,
+    ) -> Result<Self, DuplicatePort> {
         self.check_unique(&name)?;
-        self.outputs.push(Port {
+        to(&mut self).push(Port {
             name,
             unit,
-            description: description.into(),
+            description,
             range,
         });
         Ok(self)

@@ -9,7 +9,7 @@ use rapier3d_f64::prelude::MassProperties;
 
 use crate::config::{ConfigError, FieldError, ParamDoc};
 use crate::faults::HydraulicFaults;
-use crate::hydraulics::{Actuator, Supply};
+use crate::hydraulics::{Actuator, RodForce, Supply};
 use crate::multibody::{MultibodyModel, MultibodyWorld, TreeDynamics, WorldOptions};
 use crate::plant::Plant;
 use crate::soil::SoilModel;
@@ -19,7 +19,7 @@ use super::contact::{SoilState, collision_pairs};
 use super::equations::Scratch;
 use super::geometry::{CylinderGeometry, LIMIT_TOLERANCE, geometry};
 use super::ports::port_spec;
-use super::{Cyl, Excavator, ExcavatorParams, zero_force};
+use super::{Cyl, Excavator, ExcavatorParams};
 
 impl Excavator {
     /// Builds the plant from a parameter document: reads the URDF it names (relative to the
@@ -66,22 +66,14 @@ impl Excavator {
         urdf_file: &str,
         urdf_text: &str,
     ) -> Result<Self, ConfigError> {
-        params.validate().map_err(|e| ConfigError {
-            file: "<parameters>".into(),
-            line: None,
-            field: e.field,
-            message: e.message,
-        })?;
+        params
+            .validate()
+            .map_err(|e| ConfigError::in_parameters(e.field, e.message))?;
         Self::build(
             params,
             urdf_file,
             urdf_text,
-            &|field: &str, message: String| ConfigError {
-                file: "<parameters>".into(),
-                line: None,
-                field: field.to_owned(),
-                message,
-            },
+            &|field: &str, message: String| ConfigError::in_parameters(field, message),
         )
     }
 
@@ -171,7 +163,7 @@ impl Excavator {
             .map(|geo| Cyl {
                 act: Actuator::new(&params.cylinders[&geo.name].actuator),
                 geo,
-                force: zero_force(),
+                force: RodForce::default(),
                 x: 0.0,
                 v: 0.0,
             })

@@ -114,18 +114,6 @@ impl std::fmt::Debug for Excavator {
     }
 }
 
-fn zero_force() -> RodForce {
-    RodForce {
-        pressure_force: 0.0,
-        friction: 0.0,
-        end_stop: 0.0,
-        total: 0.0,
-        df_dx: 0.0,
-        df_dv: 0.0,
-        df_de: [0.0; 2],
-    }
-}
-
 impl Excavator {
     /// The parameters.
     pub fn params(&self) -> &ExcavatorParams {

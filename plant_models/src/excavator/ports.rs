@@ -3,7 +3,7 @@
 
 use crate::config::ConfigError;
 use crate::multibody::MultibodyModel;
-use crate::plant::{PortSpec, Unit};
+use crate::plant::{DuplicatePort, PortSpec, Unit};
 
 use super::{Cyl, Excavator, ExcavatorParams};
 
@@ -14,12 +14,7 @@ pub(super) fn port_spec(
     model: &MultibodyModel,
 ) -> Result<PortSpec, ConfigError> {
     let mut spec = PortSpec::new();
-    let dup = |e| ConfigError {
-        file: "<parameters>".into(),
-        line: None,
-        field: "cylinders".into(),
-        message: format!("{e}"),
-    };
+    let dup = |e: DuplicatePort| ConfigError::in_parameters("cylinders", e.to_string());
     for c in cyls {
         let n = &c.geo.name;
         let lim = params.cylinders[n].amplifier.input_limit;

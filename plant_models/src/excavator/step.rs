@@ -2,6 +2,7 @@
 //! of the coupled state per sub-step, soil before and after), and the physical faults.
 
 use crate::faults::{FaultClass, FaultError, FaultKind, FaultTargetSpec};
+use crate::hydraulics::RodForce;
 use crate::hydraulics::circuit::substeps;
 use crate::multibody::MultibodyWorld;
 use crate::plant::{Plant, PortSpec, StepError};
@@ -9,7 +10,7 @@ use crate::plant::{Plant, PortSpec, StepError};
 use super::contact::SoilState;
 use super::equations::Rhs;
 use super::geometry::cylinder_kin;
-use super::{Excavator, NAME, zero_force};
+use super::{Excavator, NAME};
 
 impl Excavator {
     /// The coupled state after a step: the cylinders' outputs, the actuators' chamber
@@ -28,7 +29,7 @@ impl Excavator {
                 let ch = cyl.act.chambers(cyl.x, e);
                 cyl.act.rod_force(cyl.x, cyl.v, &ch)
             } else {
-                zero_force()
+                RodForce::default()
             };
         }
         self.world.set_state(&self.y[..n], &self.sc.st);

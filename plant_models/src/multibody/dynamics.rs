@@ -127,22 +127,15 @@ impl TreeDynamics {
     pub fn kinematics(&self, q: &[f64], qd: &[f64], st: &mut TreeState) {
         let nb = self.bodies.len();
         let n = self.joints.len();
-        st.pose.clear();
-        st.pose.resize(nb, Pose::IDENTITY);
-        st.com.clear();
-        st.com.resize(nb, Vector::ZERO);
-        st.angvel.clear();
-        st.angvel.resize(nb, Vector::ZERO);
-        st.linvel.clear();
-        st.linvel.resize(nb, Vector::ZERO);
-        st.axis.clear();
-        st.axis.resize(n, Vector::ZERO);
-        st.origin.clear();
-        st.origin.resize(n, Vector::ZERO);
+        refill(&mut st.pose, nb, Pose::IDENTITY);
+        refill(&mut st.com, nb, Vector::ZERO);
+        refill(&mut st.angvel, nb, Vector::ZERO);
+        refill(&mut st.linvel, nb, Vector::ZERO);
+        refill(&mut st.axis, n, Vector::ZERO);
+        refill(&mut st.origin, n, Vector::ZERO);
         st.qd.clear();
         st.qd.extend_from_slice(qd);
-        st.inertia.clear();
-        st.inertia.resize(nb, Matrix::ZERO);
+        refill(&mut st.inertia, nb, Matrix::ZERO);
         st.com[0] = self.bodies[0].com;
         // joints are in depth-first order: a parent's state is ready before its children's
         for (k, &(p, c, f1, f2inv)) in self.joints.iter().enumerate() {
@@ -264,4 +257,10 @@ impl TreeDynamics {
             .map(|b| -self.bodies[b].mass * self.gravity.dot(st.com[b]))
             .sum()
     }
+}
+
+/// `v` as `n` copies of `value`, reusing its allocation (the state is refilled every call).
+fn refill<T: Clone>(v: &mut Vec<T>, n: usize, value: T) {
+    v.clear();
+    v.resize(n, value);
 }

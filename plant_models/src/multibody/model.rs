@@ -272,12 +272,10 @@ impl MultibodyModel {
         }
         for f in fixed_joints {
             if !joint_names.contains(f.as_str()) {
-                return Err(ConfigError {
-                    file: "<parameters>".into(),
-                    line: None,
-                    field: "mechanics.fixed_joints".into(),
-                    message: format!("joint `{f}` does not exist in {}", source.file),
-                });
+                return Err(ConfigError::in_parameters(
+                    "mechanics.fixed_joints",
+                    format!("joint `{f}` does not exist in {}", source.file),
+                ));
             }
         }
         let roots: Vec<&str> = links

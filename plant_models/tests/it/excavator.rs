@@ -27,6 +27,20 @@ pub fn urdf_file() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../excavator_urdf/excavator.urdf")
 }
 
+/// The origin (`xyz`, m) of each joint of `excavator_urdf/excavator.urdf` by name, read with
+/// urdf-rs: the hand computations' independent source of the geometry.
+pub fn urdf_joint_origins() -> impl Fn(&str) -> [f64; 3] {
+    let robot = urdf_rs::read_file(urdf_file()).unwrap();
+    move |name| {
+        let joint = robot.joints.iter().find(|j| j.name == name);
+        joint
+            .unwrap_or_else(|| panic!("no joint {name}"))
+            .origin
+            .xyz
+            .0
+    }
+}
+
 fn zeros(p: &Excavator) -> Vec<f64> {
     vec![0.0; p.ports().inputs().len()]
 }
@@ -528,17 +542,7 @@ fn workspace_of_the_stroke_limited_joints() {
     let frame = |l: &str| m.frames[l];
     let tip = frame("bucket_tip");
     assert_eq!(m.bodies[tip.body].name, "bucket");
-    let robot = urdf_rs::read_file(urdf_file()).unwrap();
-    let o = |n: &str| {
-        robot
-            .joints
-            .iter()
-            .find(|j| j.name == n)
-            .unwrap()
-            .origin
-            .xyz
-            .0
-    };
+    let o = urdf_joint_origins();
     let foot = [o("boom_joint")[0], o("swing_joint")[2] + o("boom_joint")[2]];
     let (l1, l2, l3) = (
         o("arm_joint")[0],

@@ -5,7 +5,7 @@ use plant_models::Plant;
 use plant_models::excavator::Excavator;
 
 use crate::common::DT;
-use crate::excavator::{excavator, urdf_file};
+use crate::excavator::{excavator, urdf_joint_origins};
 
 fn out(p: &Excavator, name: &str) -> f64 {
     p.output(name).unwrap_or_else(|| panic!("no output {name}"))
@@ -20,17 +20,7 @@ fn edge(p: &Excavator) -> [f64; 3] {
 /// Height of the cutting edge by hand: the side-view chain of the URDF's joint origins at
 /// the plant's reported joint angles (every joint turns about -y).
 fn hand_edge_height(p: &Excavator) -> f64 {
-    let robot = urdf_rs::read_file(urdf_file()).unwrap();
-    let o = |n: &str| {
-        robot
-            .joints
-            .iter()
-            .find(|j| j.name == n)
-            .unwrap()
-            .origin
-            .xyz
-            .0
-    };
+    let o = urdf_joint_origins();
     let a1 = out(p, "boom_joint.angle");
     let a2 = a1 + out(p, "arm_joint.angle");
     let a3 = a2 + out(p, "bucket_joint.angle");
