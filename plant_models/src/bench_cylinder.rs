@@ -102,8 +102,9 @@ use serde::{Deserialize, Serialize};
 use crate::config::{ConfigError, ParamDoc, Validator, embeds_sections};
 use crate::faults::{FaultClass, FaultError, FaultKind, FaultTargetSpec, HydraulicFaults};
 use crate::hydraulics::circuit::substeps;
+use crate::hydraulics::ports::{cylinder_inputs, cylinder_outputs};
 use crate::hydraulics::{Actuator, ActuatorParams, Supply, SupplyParams};
-use crate::plant::{Plant, PortSpec, StepError, Unit};
+use crate::plant::{Plant, PortSpec, StepError};
 use crate::solver::{Stage, ros2_step};
 
 /// Registry name of this plant.
@@ -366,72 +367,21 @@ impl BenchCylinder {
 
     fn new_validated(params: BenchCylinderParams) -> Self {
         let n = &params.name;
-        let stroke = params.cylinder.stroke;
-        let lim = params.amplifier.input_limit;
-        let ports = PortSpec::new()
-            .input(
-                format!("{n}.valve_command"),
-                Unit::Volt,
-                "valve command, + extends (saturated by the amplifier)",
-                Some((-lim, lim)),
+        let ports = cylinder_inputs(
+            PortSpec::new(),
+            n,
+            params.amplifier.input_limit,
+            "external load on the rod, + pushes the rod in",
+        )
+        .and_then(|p| {
+            cylinder_outputs(
+                p,
+                n,
+                params.cylinder.stroke,
+                "load cell at the rod eye, + compressive",
             )
-            .and_then(|p| {
-                p.input(
-                    format!("{n}.external_force"),
-                    Unit::Newton,
-                    "external load on the rod, + pushes the rod in",
-                    None,
-                )
-            })
-            .and_then(|p| {
-                p.output(
-                    format!("{n}.position"),
-                    Unit::Metre,
-                    "rod position, 0 = fully retracted",
-                    Some((0.0, stroke)),
-                )
-            })
-            .and_then(|p| {
-                p.output(
-                    format!("{n}.velocity"),
-                    Unit::MetrePerSecond,
-                    "rod velocity, + extending",
-                    None,
-                )
-            })
-            .and_then(|p| {
-                p.output(
-                    format!("{n}.pressure_cap"),
-                    Unit::Pascal,
-                    "cap-side chamber pressure (gauge)",
-                    Some((0.0, f64::INFINITY)),
-                )
-            })
-            .and_then(|p| {
-                p.output(
-                    format!("{n}.pressure_rod"),
-                    Unit::Pascal,
-                    "rod-side chamber pressure (gauge)",
-                    Some((0.0, f64::INFINITY)),
-                )
-            })
-            .and_then(|p| {
-                p.output(
-                    format!("{n}.load_force"),
-                    Unit::Newton,
-                    "load cell at the rod eye, + compressive",
-                    None,
-                )
-            })
-            .and_then(|p| {
-                p.output(
-                    format!("{n}.spool_position"),
-                    Unit::Dimensionless,
-                    "spool position / full stroke, + opens P->A",
-                    Some((-1.0, 1.0)),
-                )
-            })
-            .expect("bench ports are distinct");
+        })
+        .expect("bench ports are distinct");
         let act = Actuator::new(&params.actuator);
         let mut s = Self {
             supply: Supply::from(&params.supply),

@@ -2,6 +2,7 @@
 //! and the output slice written after every step in the same order.
 
 use crate::config::ConfigError;
+use crate::hydraulics::ports::{cylinder_inputs, cylinder_outputs};
 use crate::multibody::MultibodyModel;
 use crate::plant::{DuplicatePort, PortSpec, Unit};
 
@@ -18,67 +19,12 @@ pub(super) fn port_spec(
     for c in cyls {
         let n = &c.geo.name;
         let lim = params.cylinders[n].amplifier.input_limit;
-        spec = spec
-            .input(
-                format!("{n}.valve_command"),
-                Unit::Volt,
-                "valve command, + extends (saturated by the amplifier)",
-                Some((-lim, lim)),
-            )
-            .map_err(dup)?
-            .input(
-                format!("{n}.external_force"),
-                Unit::Newton,
-                "extra force between the pins, + pushes the rod in",
-                None,
-            )
-            .map_err(dup)?;
+        let what = "extra force between the pins, + pushes the rod in";
+        spec = cylinder_inputs(spec, n, lim, what).map_err(dup)?;
     }
     for c in cyls {
-        let n = &c.geo.name;
-        let st = c.geo.stroke;
-        for (suffix, unit, what, range) in [
-            (
-                "position",
-                Unit::Metre,
-                "rod position, 0 = fully retracted",
-                Some((0.0, st)),
-            ),
-            (
-                "velocity",
-                Unit::MetrePerSecond,
-                "rod velocity, + extending",
-                None,
-            ),
-            (
-                "pressure_cap",
-                Unit::Pascal,
-                "cap-side chamber pressure (gauge)",
-                Some((0.0, f64::INFINITY)),
-            ),
-            (
-                "pressure_rod",
-                Unit::Pascal,
-                "rod-side chamber pressure (gauge)",
-                Some((0.0, f64::INFINITY)),
-            ),
-            (
-                "load_force",
-                Unit::Newton,
-                "force the rod transmits to its pin, + compressive",
-                None,
-            ),
-            (
-                "spool_position",
-                Unit::Dimensionless,
-                "spool position / full stroke, + opens P->A",
-                Some((-1.0, 1.0)),
-            ),
-        ] {
-            spec = spec
-                .output(format!("{n}.{suffix}"), unit, what, range)
-                .map_err(dup)?;
-        }
+        let what = "force the rod transmits to its pin, + compressive";
+        spec = cylinder_outputs(spec, &c.geo.name, c.geo.stroke, what).map_err(dup)?;
     }
     for j in &model.joints {
         spec = spec

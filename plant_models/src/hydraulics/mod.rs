@@ -15,6 +15,7 @@
 //! | [`friction`] | Coulomb + Stribeck + viscous, smooth | none |
 //! | [`relief`] | port reliefs and make-up (anti-cavitation) check valves | none |
 //! | [`circuit`] | one actuator (all of the above) and its supply; the interface to mechanics | - |
+//! | `ports` | the ports every valve-controlled cylinder declares (crate internal) | - |
 //!
 //! Every constitutive law returns its value *and* its slope
 //! ([`orifice::WithSlope`]): the stiff pressure dynamics are integrated with the implicit
@@ -35,6 +36,7 @@ pub mod circuit;
 pub mod cylinder;
 pub mod friction;
 pub mod orifice;
+pub(crate) mod ports;
 pub mod relief;
 pub mod valve;
 
