@@ -85,6 +85,7 @@ pub(super) fn collision_pairs(model: &MultibodyModel) -> Vec<CollisionPair> {
 }
 
 impl Excavator {
+    /// The soil force on the cutting edge for the coming sub-step (explicit: from the state
     /// at the sub-step's start), as generalized forces in `tau_soil`, and records it. See
     /// [`crate::soil`].
     pub(super) fn apply_soil(&mut self, h: f64) {

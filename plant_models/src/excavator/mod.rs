@@ -193,8 +193,6 @@ impl Excavator {
         self.sc.st = st;
     }
 
-    /// The soil force on the cutting edge for the coming sub-step (explicit: from the state
-
     /// Kinetic + gravitational potential energy of the bodies, J (from rapier's body states).
     pub fn mechanical_energy(&self) -> f64 {
         self.world.kinetic_energy() + self.world.potential_energy()

@@ -53,8 +53,9 @@ impl ActuatorFaultTargets {
         target == self.valve || target == self.cylinder
     }
 
-    /// Applies an actuator fault (already checked against [`check_target`](super::check_target)); `spool_now`
-    /// is the normalised spool position a `valve_stuck` without a position freezes.
+    /// Applies an actuator fault (already checked against
+    /// [`check_target`](super::check_target)); `spool_now` is the normalised spool position
+    /// a `valve_stuck` without a position freezes.
     ///
     /// # Panics
     ///
