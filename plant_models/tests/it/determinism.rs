@@ -85,7 +85,11 @@ type Switch = (usize, usize, &'static str, FaultKind);
 fn command(k: usize, valve: usize) -> f64 {
     let t = k as f64 * DT;
     let sine = 4.0 * (std::f64::consts::TAU * 0.7 * t + valve as f64).sin();
-    let square = if (k / 75) % 2 == 0 { 1.5 } else { -1.5 };
+    let square = if (k / 75).is_multiple_of(2) {
+        1.5
+    } else {
+        -1.5
+    };
     let burst = if (300..340).contains(&k) { 12.0 } else { 0.0 };
     sine + square + burst
 }
