@@ -99,17 +99,12 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ConfigError, ParamDoc, Validator};
-use crate::faults::{
-    ActuatorFaultTargets, FaultClass, FaultError, FaultKind, FaultTargetSpec, SupplyFault,
-    check_target, supply_target,
-};
+use crate::config::{ConfigError, ParamDoc, Validator, embeds_sections};
+use crate::faults::{FaultClass, FaultError, FaultKind, FaultTargetSpec, HydraulicFaults};
 use crate::hydraulics::circuit::substeps;
-use crate::hydraulics::{
-    Actuator, ActuatorParams, AmplifierParams, AntiCavitationParams, CylinderParams,
-    FrictionParams, ReliefParams, Supply, SupplyParams, ValveParams,
-};
-use crate::plant::{Plant, PortSpec, StepError, Unit};
+use crate::hydraulics::ports::{cylinder_inputs, cylinder_outputs};
+use crate::hydraulics::{Actuator, ActuatorParams, Supply, SupplyParams};
+use crate::plant::{Plant, PortSpec, StepError};
 use crate::solver::{Stage, ros2_step};
 
 /// Registry name of this plant.
@@ -119,8 +114,13 @@ pub const NAME: &str = "bench_cylinder";
 pub const G0: f64 = 9.81;
 
 /// All parameters of the bench rig. See the [module docs](self).
+///
+/// The actuator's sections (`amplifier`, `valve`, `cylinder`, ...) stand in the file beside
+/// the rig's own (`load`, `initial`, ...), so the struct carries them as one
+/// [`ActuatorParams`] at its own level ([`EmbedsSections`](crate::config::EmbedsSections))
+/// and derefs to it: `params.cylinder` reads as the file does.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(remote = "Self", default, deny_unknown_fields)]
 pub struct BenchCylinderParams {
     /// Cylinder name, the prefix of every port (`bucket.position`).
     pub name: String,
@@ -128,18 +128,9 @@ pub struct BenchCylinderParams {
     pub seed: u64,
     /// Supply.
     pub supply: SupplyParams,
-    /// Amplifier.
-    pub amplifier: AmplifierParams,
-    /// Valve.
-    pub valve: ValveParams,
-    /// Cylinder.
-    pub cylinder: CylinderParams,
-    /// Friction.
-    pub friction: FrictionParams,
-    /// Port reliefs.
-    pub relief: ReliefParams,
-    /// Make-up valves.
-    pub anti_cavitation: AntiCavitationParams,
+    /// Amplifier, valve, cylinder, friction, port reliefs and make-up valves.
+    #[serde(flatten, skip_deserializing)]
+    pub actuator: ActuatorParams,
     /// The lumped load.
     pub load: LoadParams,
     /// Initial state.
@@ -154,18 +145,17 @@ impl Default for BenchCylinderParams {
             name: "bucket".to_owned(),
             seed: 0,
             supply: SupplyParams::default(),
-            amplifier: AmplifierParams::default(),
-            valve: ValveParams::default(),
-            cylinder: CylinderParams::default(),
-            friction: FrictionParams::default(),
-            relief: ReliefParams::default(),
-            anti_cavitation: AntiCavitationParams::default(),
+            actuator: ActuatorParams::default(),
             load: LoadParams::default(),
             initial: InitialParams::default(),
             solver: SolverParams::default(),
         }
     }
 }
+
+embeds_sections!(BenchCylinderParams {
+    "name", "seed", "supply"; actuator: ActuatorParams; "load", "initial", "solver"
+});
 
 /// The lumped load (`[load]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -262,7 +252,7 @@ impl BenchCylinderParams {
             );
         }
         v.section("supply", |v| self.supply.validate(v));
-        self.actuator().validate(&mut v);
+        self.actuator.validate(&mut v);
         v.section("load", |v| {
             v.positive("moving_mass", self.load.moving_mass);
             v.non_negative("rod_mass", self.load.rod_mass);
@@ -297,16 +287,9 @@ impl BenchCylinderParams {
         v.finish()
     }
 
-    /// The actuator's parameters.
+    /// A copy of the actuator's parameters ([`Self::actuator`]).
     pub fn actuator(&self) -> ActuatorParams {
-        ActuatorParams {
-            amplifier: self.amplifier.clone(),
-            valve: self.valve.clone(),
-            cylinder: self.cylinder.clone(),
-            friction: self.friction.clone(),
-            relief: self.relief.clone(),
-            anti_cavitation: self.anti_cavitation.clone(),
-        }
+        self.actuator.clone()
     }
 }
 
@@ -355,7 +338,8 @@ pub struct BenchCylinder {
     params: BenchCylinderParams,
     act: Actuator,
     supply: Supply,
-    supply_fault: SupplyFault,
+    /// `<name>.valve`, `<name>.cylinder` and `supply`.
+    faults: HydraulicFaults,
     x: f64,
     v: f64,
     f_ext: f64,
@@ -363,19 +347,14 @@ pub struct BenchCylinder {
     time: f64,
     ports: PortSpec,
     outputs: [f64; 6],
-    /// `<name>.valve` and `<name>.cylinder`.
-    act_targets: ActuatorFaultTargets,
 }
 
 impl BenchCylinder {
     /// Builds the rig from parameters (validated; errors name the field, file `<parameters>`).
     pub fn new(params: BenchCylinderParams) -> Result<Self, ConfigError> {
-        params.validate().map_err(|e| ConfigError {
-            file: "<parameters>".to_owned(),
-            line: None,
-            field: e.field,
-            message: e.message,
-        })?;
+        params
+            .validate()
+            .map_err(|e| ConfigError::in_parameters(e.field, e.message))?;
         Ok(Self::new_validated(params))
     }
 
@@ -388,76 +367,25 @@ impl BenchCylinder {
 
     fn new_validated(params: BenchCylinderParams) -> Self {
         let n = &params.name;
-        let stroke = params.cylinder.stroke;
-        let lim = params.amplifier.input_limit;
-        let ports = PortSpec::new()
-            .input(
-                format!("{n}.valve_command"),
-                Unit::Volt,
-                "valve command, + extends (saturated by the amplifier)",
-                Some((-lim, lim)),
+        let ports = cylinder_inputs(
+            PortSpec::new(),
+            n,
+            params.amplifier.input_limit,
+            "external load on the rod, + pushes the rod in",
+        )
+        .and_then(|p| {
+            cylinder_outputs(
+                p,
+                n,
+                params.cylinder.stroke,
+                "load cell at the rod eye, + compressive",
             )
-            .and_then(|p| {
-                p.input(
-                    format!("{n}.external_force"),
-                    Unit::Newton,
-                    "external load on the rod, + pushes the rod in",
-                    None,
-                )
-            })
-            .and_then(|p| {
-                p.output(
-                    format!("{n}.position"),
-                    Unit::Metre,
-                    "rod position, 0 = fully retracted",
-                    Some((0.0, stroke)),
-                )
-            })
-            .and_then(|p| {
-                p.output(
-                    format!("{n}.velocity"),
-                    Unit::MetrePerSecond,
-                    "rod velocity, + extending",
-                    None,
-                )
-            })
-            .and_then(|p| {
-                p.output(
-                    format!("{n}.pressure_cap"),
-                    Unit::Pascal,
-                    "cap-side chamber pressure (gauge)",
-                    Some((0.0, f64::INFINITY)),
-                )
-            })
-            .and_then(|p| {
-                p.output(
-                    format!("{n}.pressure_rod"),
-                    Unit::Pascal,
-                    "rod-side chamber pressure (gauge)",
-                    Some((0.0, f64::INFINITY)),
-                )
-            })
-            .and_then(|p| {
-                p.output(
-                    format!("{n}.load_force"),
-                    Unit::Newton,
-                    "load cell at the rod eye, + compressive",
-                    None,
-                )
-            })
-            .and_then(|p| {
-                p.output(
-                    format!("{n}.spool_position"),
-                    Unit::Dimensionless,
-                    "spool position / full stroke, + opens P->A",
-                    Some((-1.0, 1.0)),
-                )
-            })
-            .expect("bench ports are distinct");
-        let act = Actuator::new(&params.actuator());
+        })
+        .expect("bench ports are distinct");
+        let act = Actuator::new(&params.actuator);
         let mut s = Self {
             supply: Supply::from(&params.supply),
-            supply_fault: SupplyFault::default(),
+            faults: HydraulicFaults::new([n.as_str()]),
             act,
             x: 0.0,
             v: 0.0,
@@ -466,7 +394,6 @@ impl BenchCylinder {
             time: 0.0,
             ports,
             outputs: [0.0; 6],
-            act_targets: ActuatorFaultTargets::new(n),
             params,
         };
         s.reset();
@@ -504,7 +431,7 @@ impl BenchCylinder {
 
     /// The supply pressures in force (after a supply-drop fault).
     pub fn supply(&self) -> Supply {
-        self.supply_fault.apply(self.supply)
+        self.faults.supply(self.supply)
     }
 
     /// Jacobian of `(x, v, e1, e2)' ` at the current state, spool and load: for modal
@@ -572,13 +499,6 @@ impl BenchCylinder {
             self.act.spool_opening(),
         ];
     }
-
-    /// The valve and cylinder targets, then the supply.
-    fn targets(&self) -> Vec<FaultTargetSpec> {
-        let mut t = self.act_targets.specs().to_vec();
-        t.push(supply_target());
-        t
-    }
 }
 
 impl Plant for BenchCylinder {
@@ -596,8 +516,7 @@ impl Plant for BenchCylinder {
         self.v = 0.0;
         self.f_ext = p.initial.external_force;
         self.time = 0.0;
-        self.supply_fault.reset();
-        *self.act.faults_mut() = Default::default();
+        self.faults.clear_all([&mut self.act]);
         let level = p
             .initial
             .pressure_level
@@ -658,31 +577,23 @@ impl Plant for BenchCylinder {
     }
 
     fn fault_targets(&self) -> Vec<FaultTargetSpec> {
-        self.targets()
+        self.faults.targets()
     }
 
     fn set_fault(&mut self, target: &str, kind: FaultKind) -> Result<(), FaultError> {
-        kind.validate()?;
-        check_target(&self.targets(), target, kind.class())?;
-        if self.supply_fault.set(kind) {
-            return Ok(());
-        }
-        let spool_now = self.act.spool_opening();
-        ActuatorFaultTargets::set(self.act.faults_mut(), spool_now, kind);
-        Ok(())
+        self.faults.set([&mut self.act], target, kind)
     }
 
     fn clear_fault(&mut self, target: &str, class: FaultClass) -> Result<bool, FaultError> {
-        check_target(&self.targets(), target, class)?;
-        if let Some(was) = self.supply_fault.clear(class) {
-            return Ok(was);
-        }
-        Ok(ActuatorFaultTargets::clear(self.act.faults_mut(), class))
+        self.faults.clear([&mut self.act], target, class)
     }
 
     fn clear_all_faults(&mut self) {
-        *self.act.faults_mut() = Default::default();
-        self.supply_fault.reset();
+        self.faults.clear_all([&mut self.act]);
+    }
+
+    fn active_faults(&self) -> Vec<(String, FaultKind)> {
+        self.faults.active([&self.act])
     }
 
     fn reseed(&mut self, seed: u64) {
@@ -691,12 +602,5 @@ impl Plant for BenchCylinder {
 
     fn seed(&self) -> u64 {
         self.params.seed
-    }
-
-    fn active_faults(&self) -> Vec<(String, FaultKind)> {
-        let mut out = Vec::new();
-        self.act_targets.active(self.act.faults(), &mut out);
-        self.supply_fault.active(&mut out);
-        out
     }
 }

@@ -25,7 +25,11 @@
 //!    dotted field path.
 //!
 //! Missing fields take their documented defaults (`#[serde(default)]`), so a variant file
-//! only needs the parameters it changes.
+//! only needs the parameters it changes. A table that carries another struct's sections at
+//! its own level (the bench rig's and an excavator cylinder's actuator sections) reads them
+//! through [`EmbedsSections`] (`sections.rs`), with the same errors as a derived struct.
+
+mod sections;
 
 use std::fmt;
 use std::path::Path;
@@ -33,6 +37,9 @@ use std::path::Path;
 use serde::de::DeserializeOwned;
 use toml::Spanned;
 use toml::de::{DeTable, DeValue};
+
+pub(crate) use sections::embeds_sections;
+pub use sections::{EmbedsSections, Sections, deserialize_embedding};
 
 /// A bad parameter: which file (or override), which line, which field, what is wrong.
 ///
@@ -49,6 +56,19 @@ pub struct ConfigError {
     pub field: String,
     /// What is wrong, e.g. `must be > 0, got -0.063`.
     pub message: String,
+}
+
+impl ConfigError {
+    /// A bad field of parameters given as a struct rather than read from a file: file
+    /// `<parameters>`, no line.
+    pub fn in_parameters(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            file: "<parameters>".to_owned(),
+            line: None,
+            field: field.into(),
+            message: message.into(),
+        }
+    }
 }
 
 impl fmt::Display for ConfigError {
@@ -374,7 +394,8 @@ fn paths_overlap(a: &str, b: &str) -> bool {
             .is_some_and(|r| r.starts_with('.') || r.starts_with('['))
 }
 
-fn merge(base: &mut toml::Table, over: toml::Table) {
+/// Deep-merges `over` into `base`: tables merge key by key, anything else replaces.
+pub(crate) fn merge(base: &mut toml::Table, over: toml::Table) {
     for (k, v) in over {
         match (base.get_mut(&k), v) {
             (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
