@@ -13,7 +13,7 @@
 //! cargo bench -p harness --bench lockstep            # HIL_BENCH_RUNS=N (default 5)
 //! ```
 //!
-//! Cases, each through [`harness::runner::run`] exactly as `hil run` calls it (scenario
+//! Cases, each through [`hil_engine::runner::run`] exactly as `hil run` calls it (scenario
 //! loaded and checked, plant from the registry, controller spawned and supervised,
 //! `bus.log` and `signals.csv` written to a temporary run directory):
 //!
@@ -32,8 +32,8 @@ mod common;
 use std::path::Path;
 use std::process::ExitCode;
 
-use harness::report::Verdict;
-use harness::runner::{self, RunOptions};
+use hil_engine::report::Verdict;
+use hil_engine::runner::{self, RunOptions};
 
 /// One benchmark case.
 struct Case {

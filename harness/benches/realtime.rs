@@ -15,7 +15,7 @@
 //!
 //! The timing set-up comes from the scenario, as for `hil run`: its `[realtime]` table
 //! (spin window, priorities, CPUs, mlock; a field left out takes `hil run`'s default),
-//! taken through [`harness::runner::run_with`] exactly as `hil run SCENARIO` calls it, so
+//! taken through [`hil_engine::runner::run_with`] exactly as `hil run SCENARIO` calls it, so
 //! the bench measures what the file would get. The environment chooses the rest:
 //!
 //! * `HIL_RT_BENCH_SCENARIO=FILE`: another scenario (relative to the workspace root, or
@@ -43,10 +43,10 @@ mod common;
 use std::path::Path;
 use std::process::{Child, Command, ExitCode};
 
-use harness::realtime::{RealtimeOptions, Settings, sched};
-use harness::report::{Report, Verdict};
-use harness::runner::{self, RunOptions};
-use harness::scenario::{Mode, Scenario};
+use hil_engine::realtime::{RealtimeOptions, Settings, sched};
+use hil_engine::report::{Report, Verdict};
+use hil_engine::runner::{self, RunOptions};
+use hil_engine::scenario::{Mode, Scenario};
 
 /// The scenario run unless `HIL_RT_BENCH_SCENARIO` names another.
 const DEFAULT_SCENARIO: &str = "fixtures/scenarios/bucket_step_realtime.toml";

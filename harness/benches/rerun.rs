@@ -21,9 +21,9 @@ use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use harness::report::Verdict;
-use harness::runner::{self, RunOptions};
 use harness::view::{self, RunRecording};
+use hil_engine::report::Verdict;
+use hil_engine::runner::{self, RunOptions};
 use hil_rerun::SinkSpec;
 
 const BUILD: &str =

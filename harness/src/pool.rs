@@ -15,7 +15,7 @@
 //!   that decides the rest is pointless) no further job starts; those slots come back
 //!   `None`, so the caller can tell "not started" from any result. Jobs already running
 //!   are not interrupted here: the runs watch the same flag through
-//!   [`crate::runner::RunOptions::stop`] and end `aborted`.
+//!   [`hil_engine::runner::RunOptions::stop`] and end `aborted`.
 //! * **Each job is moved into exactly one call**, so a job may own what cannot be
 //!   shared or cloned (a prepared run owns its plant).
 //!

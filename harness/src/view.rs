@@ -23,9 +23,10 @@ use hil_rerun::{
 };
 use plant_models::{BenchCylinderParams, ExcavatorParams, ParamDoc};
 
-use crate::record::{Observer, TimingRow};
-use crate::report::{FaultEvent, RerunSinkReport};
-use crate::scenario::{Mode, Scenario};
+use hil_engine::record::{Observer, TimingRow};
+use hil_engine::report::RerunSinkReport;
+use hil_engine::scenario::{Mode, Scenario};
+use hil_engine::types::FaultEvent;
 
 /// Why a recording could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -256,15 +257,15 @@ pub fn layout(scenario: &Scenario, columns: Vec<String>) -> Result<Layout, ViewE
 }
 
 /// The layout of a run of `prepared`: its `signals.csv` columns as the runner records them.
-pub fn layout_of(prepared: &crate::scenario::Prepared) -> Result<Layout, ViewError> {
+pub fn layout_of(prepared: &hil_engine::scenario::Prepared) -> Result<Layout, ViewError> {
     let names: Vec<String> = prepared.cylinders.iter().map(|c| c.name.clone()).collect();
-    let outputs: Vec<String> = crate::runner::recorded_outputs(prepared)
+    let outputs: Vec<String> = hil_engine::runner::recorded_outputs(prepared)
         .into_iter()
         .map(|(_, n)| n)
         .collect();
     layout(
         &prepared.scenario,
-        crate::record::signal_columns(&names, &outputs),
+        hil_engine::record::signal_columns(&names, &outputs),
     )
 }
 
@@ -406,7 +407,7 @@ pub fn rebuild(run_dir: &Path, sinks: &[SinkSpec]) -> Result<Vec<RerunSinkReport
         .map_err(|e| run_file_error(&report_path, None, e.to_string()))?;
     let report: serde_json::Value = serde_json::from_str(&text)
         .map_err(|e| run_file_error(&report_path, Some(e.line() as u64), e.to_string()))?;
-    let signals_path = run_dir.join(crate::record::SIGNALS_FILE);
+    let signals_path = run_dir.join(hil_engine::record::SIGNALS_FILE);
     let (header, rows) = read_numbers(&signals_path)?;
     if header.len() < 2 || header[0] != "t_s" || header[1] != "safe_state" {
         return Err(run_file_error(
@@ -415,7 +416,7 @@ pub fn rebuild(run_dir: &Path, sinks: &[SinkSpec]) -> Result<Vec<RerunSinkReport
             "the header must start with t_s,safe_state",
         ));
     }
-    let timing_path = run_dir.join(crate::record::TIMING_FILE);
+    let timing_path = run_dir.join(hil_engine::record::TIMING_FILE);
     let timing = if timing_path.exists() {
         read_numbers(&timing_path)?.1
     } else {
@@ -444,7 +445,7 @@ pub fn rebuild(run_dir: &Path, sinks: &[SinkSpec]) -> Result<Vec<RerunSinkReport
     }
     let mut rec = RunRecording::start(sinks, run_dir, &layout, true)?;
 
-    let log_path = run_dir.join(crate::record::LOG_FILE);
+    let log_path = run_dir.join(hil_engine::record::LOG_FILE);
     let mut log = bench_can::log::LogReader::open(&log_path)
         .map_err(|e| run_file_error(&log_path, None, e.to_string()))?;
     let events: Vec<serde_json::Value> = report

@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use harness::scenario::{Overrides, Prepared, Scenario};
+use hil_engine::scenario::{Overrides, Prepared, Scenario};
 use plant_models::Registry;
 
 /// The workspace root (the parent of the harness crate).

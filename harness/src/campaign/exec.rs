@@ -25,8 +25,8 @@ use serde::{Deserialize, Serialize};
 use super::plan::{Plan, PlannedRun};
 use super::results::{RunResult, report_path};
 use crate::report;
-use crate::runner::{self, RunError, RunOptions};
-use crate::scenario::Scenario;
+use hil_engine::runner::{self, RunError, RunOptions};
+use hil_engine::scenario::Scenario;
 
 /// The run's own description in its directory.
 pub const RUN_FILE: &str = "run.json";

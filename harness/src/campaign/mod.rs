@@ -15,10 +15,10 @@
 //!    has its own random stream, so adding an axis does not change another's draws), gives
 //!    each a stable id made of its axis labels, and checks every run *as a scenario*: the
 //!    assignments are merged onto the base scenario's TOML before it is loaded
-//!    ([`crate::scenario::Scenario::load_with`]), so every scenario check applies, and a
+//!    ([`hil_engine::scenario::Scenario::load_with`]), so every scenario check applies, and a
 //!    failure is blamed on the campaign line of the axis value that caused it. Nothing
 //!    runs unless every run of the campaign is valid.
-//! 3. [`exec`] runs them on worker threads calling [`crate::runner::run`] in-process,
+//! 3. [`exec`] runs them on worker threads calling [`hil_engine::runner::run`] in-process,
 //!    each with its own virtual bus and run directory `DIR/runs/<id>/`; a run directory
 //!    with a `report.json` that is not `aborted` is complete and skipped on a restart.
 //! 4. [`results`] turns the run reports into `campaign.json`, `campaign.csv`, `summary.md`

@@ -23,7 +23,7 @@ use super::spec::{
     label_of, number_value,
 };
 use super::{CampaignError, stable_hash};
-use crate::scenario::{Scenario, ScenarioError};
+use hil_engine::scenario::{Scenario, ScenarioError};
 
 /// Version of `plan.json` and `campaign.json`.
 pub const SCHEMA_VERSION: &str = "1.0";

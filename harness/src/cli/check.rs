@@ -7,7 +7,7 @@
 
 use std::path::PathBuf;
 
-use harness::scenario::Scenario;
+use hil_engine::scenario::Scenario;
 use plant_models::Registry;
 
 use super::{Classify, CliResult, Failure};

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use clap::ValueEnum;
 use harness::identify::{self, Columns, Excitation, Shape, Units};
-use harness::scenario::Scenario;
+use hil_engine::scenario::Scenario;
 use plant_models::Registry;
 
 use super::{Classify, CliResult, Failure};
@@ -89,7 +89,7 @@ pub fn run(a: Args) -> CliResult {
         ..Units::default()
     };
     if let Some(dir) = &a.out {
-        harness::scenario::check_out_dir(dir).input()?;
+        hil_engine::scenario::check_out_dir(dir).input()?;
     }
     let (source, record) = if let Some(path) = &a.signals {
         let d = Columns::harness(&a.cylinder);

@@ -51,8 +51,8 @@ pub fn run(a: Args) -> CliResult {
     let out = a
         .out
         .clone()
-        .unwrap_or_else(|| harness::runner::default_out_dir("paper"));
-    harness::scenario::check_out_dir(&out).input()?;
+        .unwrap_or_else(|| hil_engine::runner::default_out_dir("paper"));
+    hil_engine::scenario::check_out_dir(&out).input()?;
     let spec = PaperSpec {
         cases_dir: a.cases,
         gains_dir: a.gains_dir,

@@ -4,11 +4,11 @@
 use std::cell::RefCell;
 use std::path::Path;
 
-use harness::record::Observer;
-use harness::report::Report;
+use hil_engine::record::Observer;
+use hil_engine::report::Report;
 #[cfg(feature = "rerun")]
-use harness::report::RerunSinkReport;
-use harness::scenario::Prepared;
+use hil_engine::report::RerunSinkReport;
+use hil_engine::scenario::Prepared;
 
 use super::{CliResult, Failure};
 

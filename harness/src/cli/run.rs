@@ -3,10 +3,10 @@
 
 use std::path::PathBuf;
 
-use harness::realtime;
 use harness::report;
-use harness::runner::{self, RunError, RunOptions};
-use harness::scenario::{Mode, Overrides, Scenario};
+use hil_engine::realtime;
+use hil_engine::runner::{self, RunError, RunOptions};
+use hil_engine::scenario::{Mode, Overrides, Scenario};
 use plant_models::Registry;
 
 use super::signals::Stop;

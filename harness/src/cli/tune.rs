@@ -4,8 +4,8 @@
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
-use harness::scenario::{Overrides, Scenario};
 use harness::tune::{self, GainsTemplate, ParamRange, TuneError, TuneSpec, files};
+use hil_engine::scenario::{Overrides, Scenario};
 
 use super::signals::Stop;
 use super::{Classify, CliResult, Exit, Failure};
@@ -179,7 +179,7 @@ pub fn run(a: Args) -> CliResult {
             s.apply(&overrides)?;
             Ok(s)
         })
-        .collect::<Result<Vec<Scenario>, harness::scenario::ScenarioError>>()
+        .collect::<Result<Vec<Scenario>, hil_engine::scenario::ScenarioError>>()
         .input()?;
     let template = GainsTemplate::load(&a.gains, a.algo.as_deref())
         .map_err(|e| Failure::input(format!("--gains: {e}")))?;
@@ -218,7 +218,7 @@ pub fn run(a: Args) -> CliResult {
     let out = a
         .out
         .clone()
-        .unwrap_or_else(|| harness::runner::default_out_dir(&format!("tune-{joined}")));
+        .unwrap_or_else(|| hil_engine::runner::default_out_dir(&format!("tune-{joined}")));
     let spec = TuneSpec {
         scenarios,
         template,
@@ -232,7 +232,7 @@ pub fn run(a: Args) -> CliResult {
         keep_runs: a.keep_runs,
     };
     spec.check().map_err(classify)?;
-    harness::scenario::check_out_dir(&out).input()?;
+    hil_engine::scenario::check_out_dir(&out).input()?;
     let n = spec.scenarios.len();
     let total = a.particles * a.iterations * n;
     eprintln!(

@@ -7,7 +7,7 @@
 //! Each of the 12 runs is a lockstep run of the case's scenario with the controller
 //! command's `--algo` and `--gains` replaced ([`crate::tune::command`]) by the
 //! controller's algorithm and its gains file (`<gains_dir>/{pid,smbc,nndo_smbc}_bench.toml`,
-//! the gains `hil tune` found). The metrics are the run report's ([`crate::metrics`]):
+//! the gains `hil tune` found). The metrics are the run report's ([`hil_engine::metrics`]):
 //!
 //! | paper | here |
 //! |---|---|
@@ -46,11 +46,12 @@ use controllers::{Algorithm, Gains, GainsError};
 use plant_models::Registry;
 use serde::Serialize;
 
-use crate::metrics::TrackingMetrics;
-use crate::report::{self, Verdict};
-use crate::runner::{self, RunError, RunOptions};
-use crate::scenario::{Overrides, Scenario, ScenarioError};
+use crate::report;
 use crate::tune::command::{CommandError, Substitution, substitute};
+use hil_engine::metrics::TrackingMetrics;
+use hil_engine::report::Verdict;
+use hil_engine::runner::{self, RunError, RunOptions};
+use hil_engine::scenario::{Overrides, Scenario, ScenarioError};
 
 /// The cylinder the paper's cases control.
 const CYLINDER: &str = "bucket";

@@ -14,9 +14,9 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::{Report, ReportError, write_file};
-use crate::metrics::TrackingRecorder;
 use crate::plot::{self, Series};
-use crate::record::{LOG_FILE, SIGNALS_FILE};
+use hil_engine::metrics::TrackingRecorder;
+use hil_engine::record::{LOG_FILE, SIGNALS_FILE};
 
 /// The human report's file name.
 pub const REPORT_MD_FILE: &str = "report.md";
@@ -48,7 +48,7 @@ fn chart_file(cylinder: &str, kind: &str) -> String {
 /// Draws the charts into `dir/plots/` and writes `dir/report.md`.
 pub(super) fn write(report: &Report, dir: &Path) -> Result<(), ReportError> {
     let plots = dir.join(PLOTS_DIR);
-    std::fs::create_dir_all(&plots).map_err(|source| crate::record::RecordError::Io {
+    std::fs::create_dir_all(&plots).map_err(|source| hil_engine::record::RecordError::Io {
         path: plots.clone(),
         source,
     })?;
@@ -402,7 +402,7 @@ mod tests {
              [controller]\ncommand = [\"c\"]\n[reference.arm]\nkind = \"step\"\nfrom = 0.1\nto = 0.2\n",
         )
         .unwrap();
-        let sc = crate::scenario::Scenario::load(&path).unwrap();
+        let sc = hil_engine::scenario::Scenario::load(&path).unwrap();
         let mut r = Report::new(
             &sc,
             None,

@@ -85,7 +85,7 @@
 //! # Parallelism
 //!
 //! The runs of one iteration (particles x scenarios) are shared among `jobs` threads,
-//! each calling [`crate::runner::run`]; iterations are sequential (PSO needs the whole
+//! each calling [`hil_engine::runner::run`]; iterations are sequential (PSO needs the whole
 //! swarm's fitness before it moves).
 
 pub mod command;
@@ -100,9 +100,9 @@ use controllers::{Algorithm, Gains, GainsError, Pso, PsoConfig, PsoError};
 use plant_models::Registry;
 use serde::Serialize;
 
-use crate::report::Verdict;
-use crate::runner::{self, RunOptions};
-use crate::scenario::{Scenario, ScenarioError};
+use hil_engine::report::Verdict;
+use hil_engine::runner::{self, RunOptions};
+use hil_engine::scenario::{Scenario, ScenarioError};
 
 pub use command::{CommandError, Substitution, substitute};
 
@@ -814,7 +814,7 @@ impl Evaluator<'_> {
             let cwd = s.file.controller.cwd.as_ref().map(|c| s.dir().join(c));
             if let Some(p) = argv
                 .first()
-                .and_then(|p| crate::scenario::resolve_program(p, cwd.as_deref()))
+                .and_then(|p| hil_engine::scenario::resolve_program(p, cwd.as_deref()))
             {
                 argv[0] = p.display().to_string();
             }

@@ -194,7 +194,7 @@ pub fn p_controller() -> std::path::PathBuf {
         .join("p_controller");
     assert!(
         p.is_file(),
-        "{} is missing: `cargo test -p harness` builds it (or `cargo build -p harness --examples`)",
+        "{} is missing: `cargo test --workspace` builds it (or `cargo build -p hil_engine --examples`)",
         p.display()
     );
     p

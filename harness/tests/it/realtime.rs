@@ -73,8 +73,8 @@ fn a_two_second_real_time_run_reports_its_timing_and_passes() {
         "{rt}"
     );
     // The default window, capped at half the scenario's 2 ms period.
-    let spin = harness::realtime::effective_spin(
-        harness::realtime::DEFAULT_SPIN,
+    let spin = hil_engine::realtime::effective_spin(
+        hil_engine::realtime::DEFAULT_SPIN,
         std::time::Duration::from_millis(2),
     );
     assert_eq!(num(&rt["spin_us"]), spin.as_secs_f64() * 1e6);

@@ -25,7 +25,7 @@ use serde::Deserialize;
 use bench_can::protocol::ReferenceMsg;
 use plant_models::config::Validator;
 
-use crate::metrics::StepSpan;
+use crate::types::StepSpan;
 
 /// Position and its first three derivatives at one instant (m, m/s, m/s², m/s³).
 pub type Sample = ReferenceMsg;

@@ -29,7 +29,7 @@ use std::path::{Path, PathBuf};
 use bench_can::Received;
 use bench_can::log::{LogError, LogWriter};
 
-use crate::report::FaultEvent;
+use crate::types::{CylinderRow, FaultEvent};
 
 /// Watches a run as it is recorded: every frame, `signals.csv` and `timing.csv` row and
 /// event, in the order the run makes them. Called inside the tick loop: it must be cheap
@@ -72,28 +72,6 @@ pub enum RecordError {
         /// Why.
         source: std::io::Error,
     },
-}
-
-/// One row of `signals.csv` for one cylinder.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct CylinderRow {
-    /// Reference position, m.
-    pub reference: f64,
-    /// True position, m.
-    pub position: f64,
-    /// Velocity, m/s.
-    pub velocity: f64,
-    /// Cap-side pressure, Pa.
-    pub pressure_cap: f64,
-    /// Rod-side pressure, Pa.
-    pub pressure_rod: f64,
-    /// Valve command applied in the step that follows, V.
-    pub command: f64,
-    /// Load disturbance, N.
-    pub disturbance: f64,
-    /// Valve spool position, normalised: spool travel over its full stroke, -1 ..= 1,
-    /// + opens P->A (the plant's `<cyl>.spool_position`; 0 when the plant has none).
-    pub spool: f64,
 }
 
 /// Most received frames put off before they are written anyway (a controller that

@@ -18,9 +18,10 @@ use bench_can::protocol::{
 };
 use bench_can::{BusError, CanBus, Received};
 
-use super::inbound::{Counters, EStopInfo};
+use super::inbound::Counters;
 use super::{End, Run, RunBus, RunError, SAFE_STATE_HOLD_S, plant_faults};
-use crate::record::{CylinderRow, TimingRow};
+use crate::record::TimingRow;
+use crate::types::{CylinderRow, EStopInfo};
 
 impl<B: RunBus> Run<'_, B> {
     /// Ticks from `self.k` to the last, or until the run ends early.

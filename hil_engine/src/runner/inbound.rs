@@ -19,7 +19,7 @@ use bench_can::protocol::{
 };
 
 use super::MAX_EVENTS_PER_KIND;
-use crate::report::{BadFrames, FaultEvent};
+use crate::types::{BadFrames, EStopInfo, FaultEvent};
 
 /// The run's counts and events, for the report's `can` section and `faults[]`.
 pub(super) struct Counters {
@@ -234,41 +234,4 @@ pub(super) struct EStopLatch {
     pub(super) tick: u64,
     pub(super) t_s: f64,
     pub(super) msg: EStopMsg,
-}
-
-/// An `EStop_Req`'s decoded source and reason, in the report's `faults[]` event (kind
-/// `estop`): `source` `controller`, `operator`, `harness` or `unknown`; `reason`
-/// `button`, `controller_fault`, `tracking_error`, `comm_loss`, `watchdog` or
-/// `unspecified` (the DBC's value tables, in snake case).
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
-pub struct EStopInfo {
-    /// Who asked.
-    pub source: String,
-    /// Why.
-    pub reason: String,
-}
-
-impl EStopInfo {
-    pub(super) fn of(m: &EStopMsg) -> EStopInfo {
-        EStopInfo {
-            source: snake(m.source.name()),
-            reason: snake(m.reason.name()),
-        }
-    }
-}
-
-/// `ControllerFault` -> `controller_fault`.
-fn snake(name: &str) -> String {
-    let mut out = String::with_capacity(name.len() + 4);
-    for (i, c) in name.chars().enumerate() {
-        if c.is_ascii_uppercase() {
-            if i > 0 {
-                out.push('_');
-            }
-            out.push(c.to_ascii_lowercase());
-        } else {
-            out.push(c);
-        }
-    }
-    out
 }

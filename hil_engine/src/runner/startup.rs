@@ -23,9 +23,10 @@ use super::inbound::{Counters, Watch};
 use super::{End, Run, RunBus, RunError, RunOptions, recorded_outputs};
 use crate::metrics::{PeriodRecorder, TrackingRecorder};
 use crate::realtime::{self, RealtimeOptions, Refusal};
-use crate::record::{CylinderRow, Recorder};
+use crate::record::Recorder;
 use crate::scenario::{Mode, Prepared};
 use crate::supervise::{ControllerSpec, Supervised};
+use crate::types::CylinderRow;
 
 /// What the controller process was granted in real time (`None`: not asked for, or
 /// refused), and what was refused, for the report's `realtime` section.

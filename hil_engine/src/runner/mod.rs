@@ -121,10 +121,11 @@ use plant_models::{FaultError, StepError};
 
 use crate::metrics::{PeriodRecorder, TrackingRecorder};
 use crate::realtime::{self, RealtimeOptions};
-use crate::record::{CylinderRow, Observer, RecordError, Recorder};
+use crate::record::{Observer, RecordError, Recorder};
 use crate::report::Report;
 use crate::scenario::{FaultSchedule, Mode, Prepared};
 use crate::supervise::{SuperviseError, Supervised};
+use crate::types::CylinderRow;
 
 mod bus;
 mod finish;
@@ -134,7 +135,6 @@ mod startup;
 mod tick;
 
 pub use bus::{Joined, RunBus};
-pub use inbound::EStopInfo;
 
 use inbound::{Counters, Watch};
 use startup::Grants;
@@ -208,7 +208,7 @@ enum End {
 
 /// Runs a prepared scenario in its mode (real time with its `[realtime]` settings); writes
 /// the logs into `prepared.out_dir` and returns the report (also for runs that ended
-/// badly). The report is not written here (see [`crate::report::write`]).
+/// badly). The report is not written here (the applications write it: `harness::report::write`).
 pub fn run(prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunError> {
     // The scenario's `[realtime]` table over the defaults (ignored in lockstep).
     let rt = prepared.scenario.file.realtime.settings().options();

@@ -39,7 +39,7 @@ use serde::Serialize;
 use bench_can::protocol::Protocol;
 use bench_can::{ExtendedId, Id, Received, StandardId};
 
-use crate::record::CylinderRow;
+use crate::types::{CylinderRow, StepSpan};
 
 /// Tracking metrics of one cylinder (mm, s, %).
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -79,20 +79,6 @@ impl TrackingMetrics {
             .map(f)
             .try_fold(f64::NEG_INFINITY, |m, v| v.map(|v| m.max(v)))
     }
-}
-
-/// One step of a reference: from `from` to `to` at `at`, held until `until` (the next
-/// step; `None`: the end of the run). Positions in m, times in s.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StepSpan {
-    /// Position before the step, m.
-    pub from: f64,
-    /// Target, m.
-    pub to: f64,
-    /// When the step happens, s.
-    pub at: f64,
-    /// When the next step happens, s (`None`: the end of the run).
-    pub until: Option<f64>,
 }
 
 /// Metrics of a step response.

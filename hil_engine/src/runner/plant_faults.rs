@@ -10,8 +10,8 @@ use plant_models::FaultClass;
 
 use super::RunError;
 use super::inbound::Counters;
-use crate::report::FaultEvent;
 use crate::scenario::PlantFault;
+use crate::types::FaultEvent;
 
 /// Switches plant faults on at the first tick at or after `start_s` and off at the first
 /// tick at or after `end_s`, recording each switch; `on[i]` is whether `faults[i]` is on.

@@ -1,0 +1,175 @@
+//! The run's reports as files: `report.json`, `junit.xml`, `report.md` with its SVG
+//! charts ([`markdown()`]), and the terminal summary — all written from the engine's typed
+//! [`Report`], never from files read back.
+//!
+//! `junit.xml` has one test case per pass criterion, so a CI server shows which limit a
+//! controller broke, plus one for the run itself (a controller fault or an abort fails it).
+
+use std::path::Path;
+
+use hil_engine::record::RecordError;
+use hil_engine::report::{Report, Verdict};
+
+use crate::plot::PlotError;
+
+mod markdown;
+
+pub use markdown::{PLOTS_DIR, REPORT_MD_FILE, chart_files, markdown};
+
+/// The reports of a run could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// A file of the run directory (`report.json`, `junit.xml`, `report.md`).
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    /// A chart of `report.md` (the error names the file).
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+}
+
+/// The report's file name.
+pub const REPORT_FILE: &str = "report.json";
+/// The JUnit file's name.
+pub const JUNIT_FILE: &str = "junit.xml";
+
+/// Writes `report.json`, `junit.xml` and the human report (`report.md` and its charts
+/// in `plots/`, see [`markdown()`]) into `dir`.
+pub fn write(report: &Report, dir: &Path) -> Result<(), ReportError> {
+    let mut json = serde_json::to_string_pretty(report).unwrap_or_default();
+    json.push('\n');
+    write_file(&dir.join(REPORT_FILE), &json)?;
+    write_file(&dir.join(JUNIT_FILE), &junit(report))?;
+    markdown::write(report, dir)
+}
+
+/// Writes one file of the run directory.
+fn write_file(path: &Path, text: &str) -> Result<(), RecordError> {
+    std::fs::write(path, text).map_err(|source| RecordError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn xml_escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+/// The JUnit XML text: one test case for the run, one per criterion.
+pub fn junit(report: &Report) -> String {
+    let suite = xml_escape(&report.scenario);
+    let run_ok = matches!(report.verdict, Verdict::Pass | Verdict::Fail);
+    let failures = report.criteria.iter().filter(|c| !c.passed).count() + usize::from(!run_ok);
+    let mut x = format!(
+        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<testsuites>\n<testsuite name=\"{suite}\" tests=\"{}\" failures=\"{failures}\" time=\"{:.3}\">\n",
+        report.criteria.len() + 1,
+        report.wall_time_s
+    );
+    x.push_str(&format!("  <testcase classname=\"{suite}\" name=\"run\">"));
+    if !run_ok {
+        x.push_str(&format!(
+            "<failure message=\"{}\">{}</failure>",
+            report.verdict.as_str(),
+            xml_escape(&report.reason)
+        ));
+    }
+    x.push_str("</testcase>\n");
+    for c in &report.criteria {
+        x.push_str(&format!(
+            "  <testcase classname=\"{suite}\" name=\"{}\">",
+            xml_escape(&c.name)
+        ));
+        if !c.passed {
+            let v = c.value.map_or("none".to_string(), |v| format!("{v:.4}"));
+            x.push_str(&format!(
+                "<failure message=\"{v} &gt; {}\">value {v}, limit {}</failure>",
+                c.limit, c.limit
+            ));
+        }
+        x.push_str("</testcase>\n");
+    }
+    x.push_str("</testsuite>\n</testsuites>\n");
+    x
+}
+
+/// The terminal summary.
+pub fn summary(report: &Report) -> String {
+    let mut s = format!(
+        "scenario {}  verdict {}  ({})\n  sim {:.3} s in {:.3} s wall: {:.1}x real time; seed {}\n",
+        report.scenario,
+        report.verdict.as_str().to_uppercase(),
+        report.reason,
+        report.sim_time_s,
+        report.wall_time_s,
+        report.realtime_factor,
+        report.seed
+    );
+    s.push_str("  cylinder   max|e| mm  mean|e| mm   std mm   rmse mm\n");
+    for (name, c) in &report.cylinders {
+        let m = &c.metrics;
+        s.push_str(&format!(
+            "  {name:<9} {:>10.3} {:>11.3} {:>8.3} {:>9.3}\n",
+            m.max_abs_error_mm, m.mean_abs_error_mm, m.std_error_mm, m.rmse_mm
+        ));
+    }
+    let c = &report.can;
+    s.push_str(&format!(
+        "  can: {} frames, load {:.1} %, deadline misses {}, bad frames {}, latency p50/p99/max {:.0}/{:.0}/{:.0} us\n",
+        c.frames_total,
+        c.bus_load_percent,
+        c.deadline_misses,
+        c.bad_frames.total(),
+        c.latency_us.p50,
+        c.latency_us.p99,
+        c.latency_us.max
+    ));
+    if !c.periods.is_empty() {
+        use hil_engine::metrics::FrameSource;
+        let worst = |source: FrameSource| {
+            c.periods
+                .iter()
+                .filter(|p| p.source == source && p.frames > 1)
+                .fold(0.0f64, |m, p| m.max(p.jitter_us))
+        };
+        s.push_str(&format!(
+            "  period jitter (worst id): plant {:.0} us, controller {:.0} us\n",
+            worst(FrameSource::Plant),
+            worst(FrameSource::Controller)
+        ));
+    }
+    let injected: Vec<String> = report
+        .fault_counts
+        .iter()
+        .filter(|(kind, _)| {
+            report
+                .faults
+                .iter()
+                .any(|e| &e.kind == *kind && e.layer.is_some())
+        })
+        .map(|(kind, n)| format!("{kind} {n}"))
+        .collect();
+    if !injected.is_empty() {
+        s.push_str(&format!("  faults injected: {}\n", injected.join(", ")));
+    }
+    if !report.criteria.is_empty() {
+        s.push_str("  criterion                         value      limit  result\n");
+        for k in &report.criteria {
+            let v = k.value.map_or("-".to_string(), |v| format!("{v:.3}"));
+            s.push_str(&format!(
+                "  {:<30} {:>9} {:>10.3}  {}\n",
+                k.name,
+                v,
+                k.limit,
+                if k.passed { "pass" } else { "FAIL" }
+            ));
+        }
+    }
+    s.push_str(&format!("  run directory: {}\n", report.out_dir.display()));
+    s.push_str(&format!(
+        "  human report: {}\n",
+        report.out_dir.join(REPORT_MD_FILE).display()
+    ));
+    s
+}
