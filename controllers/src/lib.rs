@@ -43,7 +43,7 @@ pub use gains::{Algorithm, Gains, GainsError};
 pub use model::PlantModel;
 pub use nndo::{NndoSmbc, Observer, ObserverParams};
 pub use pid::{Pid, PidParams};
-pub use pso::{Pso, PsoConfig, PsoError, PsoResult, itae, itae_uniform};
+pub use pso::{Pso, PsoConfig, PsoError, PsoResult};
 pub use rbf::RbfNetwork;
 pub use smbc::{EstimateChannel, Smbc, SmbcParams, Start};
 

@@ -313,44 +313,6 @@ impl Pso {
     }
 }
 
-/// ITAE `integral of t |e(t)| dt` by the trapezoidal rule over samples `(t_i, e_i)`, with
-/// `t` measured from the first sample. `times` must be non-decreasing and as long as
-/// `errors`; returns `None` otherwise or when a value is not finite.
-pub fn itae(times: &[f64], errors: &[f64]) -> Option<f64> {
-    if times.len() != errors.len() {
-        return None;
-    }
-    let Some(&t0) = times.first() else {
-        return Some(0.0);
-    };
-    let mut sum = 0.0;
-    for i in 1..times.len() {
-        let (ta, tb) = (times[i - 1] - t0, times[i] - t0);
-        let (ea, eb) = (errors[i - 1], errors[i]);
-        if !(ta.is_finite() && tb.is_finite() && ea.is_finite() && eb.is_finite()) || tb < ta {
-            return None;
-        }
-        sum += 0.5 * (tb - ta) * (ta * ea.abs() + tb * eb.abs());
-    }
-    Some(sum)
-}
-
-/// ITAE for uniformly spaced samples `e_i` at `t_i = i dt` (trapezoidal rule).
-pub fn itae_uniform(dt: f64, errors: &[f64]) -> Option<f64> {
-    if !(dt.is_finite() && dt > 0.0) {
-        return None;
-    }
-    let mut sum = 0.0;
-    for i in 1..errors.len() {
-        let (ea, eb) = (errors[i - 1], errors[i]);
-        if !(ea.is_finite() && eb.is_finite()) {
-            return None;
-        }
-        sum += 0.5 * dt * ((i - 1) as f64 * dt * ea.abs() + i as f64 * dt * eb.abs());
-    }
-    Some(sum)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -364,16 +326,6 @@ mod tests {
         assert_eq!(c.acceleration(0), (0.0, 2.0));
         let (c1, c2) = c.acceleration(50);
         assert!((c1 - 1.0).abs() < 1e-12 && (c2 - 1.0).abs() < 1e-12);
-    }
-
-    #[test]
-    fn itae_of_a_constant_error() {
-        // integral_0^2 t * 0.5 dt = 1.
-        let t: Vec<f64> = (0..=200).map(|i| i as f64 * 0.01).collect();
-        let e = vec![-0.5; t.len()];
-        assert!((itae(&t, &e).unwrap() - 1.0).abs() < 1e-12);
-        assert!((itae_uniform(0.01, &e).unwrap() - 1.0).abs() < 1e-12);
-        assert_eq!(itae(&t[..3], &e[..2]), None);
     }
 
     #[test]

@@ -70,7 +70,9 @@ fn run_once(case: &Case, controller: &Path, out: &Path) -> Result<Sample, String
     // The scenario's own command line, with this build's controller binary.
     let scenario = common::scenario(case.scenario, case.duration, controller)?;
     let prepared = common::prepare(scenario, out)?;
-    let report = runner::run(prepared, &RunOptions::default()).map_err(|e| e.to_string())?;
+    let report = runner::run(prepared, &RunOptions::default())
+        .map_err(|e| e.to_string())?
+        .report;
     if report.verdict != Verdict::Pass || report.can.deadline_misses != 0 {
         return Err(format!(
             "run did not pass: verdict {:?} ({}), {} deadline misses",

@@ -117,8 +117,9 @@ impl Bench {
 /// One case: `scenario` prepared into `out` and run with `rt`.
 fn run_once(scenario: Scenario, out: &Path, rt: &RealtimeOptions) -> Result<Report, String> {
     let prepared = common::prepare(scenario, out)?;
-    let report =
-        runner::run_with(prepared, &RunOptions::default(), rt).map_err(|e| e.to_string())?;
+    let report = runner::run_with(prepared, &RunOptions::default(), rt)
+        .map_err(|e| e.to_string())?
+        .report;
     if report.verdict == Verdict::Aborted {
         return Err(format!("aborted: {}", report.reason));
     }

@@ -52,12 +52,12 @@ fn once(case: &Case, controller: &Path, out: &Path, record: bool) -> Result<(f64
     let scenario = common::scenario(case.scenario, Some(DURATION_S), controller)?;
     let prepared = common::prepare(scenario, out)?;
     let started = Instant::now();
-    let report = if record {
+    let outcome = if record {
         let layout = view::layout_of(&prepared).map_err(|e| e.to_string())?;
         let rec = RunRecording::start(&[SinkSpec::Save(None)], out, &layout, true)
             .map_err(|e| e.to_string())?;
         let cell = RefCell::new(rec);
-        let mut report = runner::run(
+        let mut outcome = runner::run(
             prepared,
             &RunOptions {
                 observer: Some(&cell),
@@ -65,21 +65,22 @@ fn once(case: &Case, controller: &Path, out: &Path, record: bool) -> Result<(f64
             },
         )
         .map_err(|e| e.to_string())?;
-        let json = serde_json::to_value(&report).map_err(|e| e.to_string())?;
-        report.rerun = cell.into_inner().finish(&json);
+        let report = &mut outcome.report;
+        report.rerun = cell.into_inner().finish(report);
         if !report.rerun.iter().all(|s| s.complete) {
             return Err(format!(
                 "{}: recording incomplete: {:?}",
                 case.name, report.rerun
             ));
         }
-        report
+        outcome
     } else {
         runner::run(prepared, &RunOptions::default()).map_err(|e| e.to_string())?
     };
     let wall = started.elapsed().as_secs_f64();
     // For `hil view` afterwards (not timed).
-    harness::report::write(&report, out).map_err(|e| e.to_string())?;
+    harness::report::write(&outcome).map_err(|e| e.to_string())?;
+    let report = &outcome.report;
     if report.verdict != Verdict::Pass {
         return Err(format!(
             "{}: verdict {} ({})",

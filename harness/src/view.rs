@@ -24,7 +24,7 @@ use hil_rerun::{
 use plant_models::{BenchCylinderParams, ExcavatorParams, ParamDoc};
 
 use hil_engine::record::{Observer, TimingRow};
-use hil_engine::report::RerunSinkReport;
+use hil_engine::report::{Report, RerunSinkReport, Verdict};
 use hil_engine::scenario::{Mode, Scenario};
 use hil_engine::types::FaultEvent;
 
@@ -141,13 +141,13 @@ impl RunRecording {
         });
     }
 
-    /// One event, as `report.json` has it.
-    pub fn event_json(&mut self, event: &serde_json::Value) {
+    /// One event of the report.
+    pub fn event(&mut self, event: &FaultEvent) {
         self.rec.event(event_of(event));
     }
 
-    /// The end, from the report (as `report.json` has it); waits (bounded) for the sinks.
-    pub fn finish(self, report: &serde_json::Value) -> Vec<RerunSinkReport> {
+    /// The end, from the report; waits (bounded) for the sinks.
+    pub fn finish(self, report: &Report) -> Vec<RerunSinkReport> {
         sink_reports(self.rec.finish(&end_of(report)))
     }
 }
@@ -178,18 +178,15 @@ impl Observer for RunRecording {
         RunRecording::timing(self, row);
     }
     fn event(&mut self, event: &FaultEvent) {
-        if let Ok(v) = serde_json::to_value(event) {
-            self.event_json(&v);
-        }
+        RunRecording::event(self, event);
     }
 }
 
-/// An event of `report.json` as one line of text: `kind: detail`, then its other fields.
-fn event_of(e: &serde_json::Value) -> Event {
-    let field = |k: &str| e.get(k).and_then(|v| v.as_str()).unwrap_or("");
-    let kind = field("kind");
-    let mut text = format!("{kind}: {}", field("detail"));
-    if let Some(map) = e.as_object() {
+/// An event as one line of text: `kind: detail`, then its other fields as `report.json`
+/// names them (whichever the event has: layer, fault, id, target, source, ...).
+fn event_of(e: &FaultEvent) -> Event {
+    let mut text = format!("{}: {}", e.kind, e.detail);
+    if let Ok(serde_json::Value::Object(map)) = serde_json::to_value(e) {
         for (k, v) in map {
             if ["t_s", "kind", "detail"].contains(&k.as_str()) || v.is_null() {
                 continue;
@@ -200,47 +197,38 @@ fn event_of(e: &serde_json::Value) -> Event {
             }
         }
     }
-    let level = match kind {
+    let level = match e.kind.as_str() {
         "safe_state" | "estop" | "controller_exit" => Level::Error,
         _ => Level::Warn,
     };
     Event {
-        t_s: e.get("t_s").and_then(|v| v.as_f64()).unwrap_or(0.0),
+        t_s: e.t_s,
         text,
         level,
     }
 }
 
-/// The verdict and each criterion, from `report.json`.
-fn end_of(r: &serde_json::Value) -> RunEnd {
-    let s = |k: &str| r.get(k).and_then(|v| v.as_str()).unwrap_or("");
+/// The verdict and each criterion.
+fn end_of(r: &Report) -> RunEnd {
     let mut text = format!(
         "{}: {} ({})",
-        s("scenario"),
-        s("verdict").to_uppercase(),
-        s("reason")
+        r.scenario,
+        r.verdict.as_str().to_uppercase(),
+        r.reason
     );
-    for c in r
-        .get("criteria")
-        .and_then(|c| c.as_array())
-        .into_iter()
-        .flatten()
-    {
-        let value = c
-            .get("value")
-            .and_then(|v| v.as_f64())
-            .map_or("n/a".to_owned(), |v| format!("{v:.4}"));
-        let passed = c.get("passed").and_then(|v| v.as_bool()) == Some(true);
+    for c in &r.criteria {
+        let value = c.value.map_or("n/a".to_owned(), |v| format!("{v:.4}"));
+        // The limit as `report.json` prints it (shortest round trip).
+        let limit = serde_json::to_string(&c.limit).unwrap_or_default();
         text.push_str(&format!(
-            "\n{}: {value} (limit {}) {}",
-            c.get("name").and_then(|v| v.as_str()).unwrap_or(""),
-            c.get("limit").map(|v| v.to_string()).unwrap_or_default(),
-            if passed { "pass" } else { "FAIL" }
+            "\n{}: {value} (limit {limit}) {}",
+            c.name,
+            if c.passed { "pass" } else { "FAIL" }
         ));
     }
     RunEnd {
-        t_s: r.get("sim_time_s").and_then(|v| v.as_f64()).unwrap_or(0.0),
-        passed: s("verdict") == "pass",
+        t_s: r.sim_time_s,
+        passed: r.verdict == Verdict::Pass,
         text,
     }
 }
@@ -405,7 +393,7 @@ pub fn rebuild(run_dir: &Path, sinks: &[SinkSpec]) -> Result<Vec<RerunSinkReport
     let report_path = run_dir.join(crate::report::REPORT_FILE);
     let text = std::fs::read_to_string(&report_path)
         .map_err(|e| run_file_error(&report_path, None, e.to_string()))?;
-    let report: serde_json::Value = serde_json::from_str(&text)
+    let report: Report = serde_json::from_str(&text)
         .map_err(|e| run_file_error(&report_path, Some(e.line() as u64), e.to_string()))?;
     let signals_path = run_dir.join(hil_engine::record::SIGNALS_FILE);
     let (header, rows) = read_numbers(&signals_path)?;
@@ -422,12 +410,7 @@ pub fn rebuild(run_dir: &Path, sinks: &[SinkSpec]) -> Result<Vec<RerunSinkReport
     } else {
         Vec::new()
     };
-    let scenario_file = PathBuf::from(
-        report
-            .get("scenario_file")
-            .and_then(|v| v.as_str())
-            .unwrap_or_default(),
-    );
+    let scenario_file = PathBuf::from(&report.scenario_file);
     let scenario = Scenario::load(&scenario_file);
     let mut layout = match &scenario {
         Ok(s) => layout(s, header[2..].to_vec())?,
@@ -440,19 +423,13 @@ pub fn rebuild(run_dir: &Path, sinks: &[SinkSpec]) -> Result<Vec<RerunSinkReport
             }
         }
     };
-    if let Some(name) = report.get("scenario").and_then(|v| v.as_str()) {
-        layout.run_name = name.to_owned();
-    }
+    layout.run_name.clone_from(&report.scenario);
     let mut rec = RunRecording::start(sinks, run_dir, &layout, true)?;
 
     let log_path = run_dir.join(hil_engine::record::LOG_FILE);
     let mut log = bench_can::log::LogReader::open(&log_path)
         .map_err(|e| run_file_error(&log_path, None, e.to_string()))?;
-    let events: Vec<serde_json::Value> = report
-        .get("faults")
-        .and_then(|f| f.as_array())
-        .cloned()
-        .unwrap_or_default();
+    let events = &report.faults;
     let (mut row, mut event) = (0usize, 0usize);
     // Everything of the ticks before tick `k`, in the order the run made it.
     let mut until_tick = |rec: &mut RunRecording, k: usize| {
@@ -467,10 +444,10 @@ pub fn rebuild(run_dir: &Path, sinks: &[SinkSpec]) -> Result<Vec<RerunSinkReport
             }
             let next_t = rows.get(row + 1).map_or(f64::INFINITY, |r| r[0]);
             while let Some(e) = events.get(event) {
-                if e.get("t_s").and_then(|v| v.as_f64()).unwrap_or(0.0) >= next_t {
+                if e.t_s >= next_t {
                     break;
                 }
-                rec.event_json(e);
+                rec.event(e);
                 event += 1;
             }
             row += 1;
@@ -492,7 +469,7 @@ pub fn rebuild(run_dir: &Path, sinks: &[SinkSpec]) -> Result<Vec<RerunSinkReport
     }
     until_tick(&mut rec, usize::MAX);
     while let Some(e) = events.get(event) {
-        rec.event_json(e);
+        rec.event(e);
         event += 1;
     }
     Ok(rec.finish(&report))

@@ -27,6 +27,9 @@
 //! total variation of the applied valve command, `TV = sum |u_k - u_(k-1)|` in V, and
 //! per second of run time so that runs of different lengths compare.
 //!
+//! The PSO's fitness, the ITAE `integral t |e(t)| dt` (paper eq. 59), is computed here
+//! too ([`TrackingRecorder::itae`], [`itae`]): one place for every figure of a run.
+//!
 //! Bus timing ([`PeriodRecorder`]): per CAN id and sender, the intervals between
 //! consecutive frames (mean, std, min, max and the peak-to-peak jitter `max - min`), on
 //! the bus's clock (virtual time in lockstep: there the jitter is the wire model's
@@ -34,7 +37,7 @@
 
 use std::collections::BTreeMap;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use bench_can::protocol::Protocol;
 use bench_can::{ExtendedId, Id, Received, StandardId};
@@ -42,7 +45,7 @@ use bench_can::{ExtendedId, Id, Received, StandardId};
 use crate::types::{CylinderRow, StepSpan};
 
 /// Tracking metrics of one cylinder (mm, s, %).
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrackingMetrics {
     /// Samples.
     pub samples: u64,
@@ -82,7 +85,7 @@ impl TrackingMetrics {
 }
 
 /// Metrics of a step response.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct StepMetrics {
     /// When the step happens, s.
     pub at_s: f64,
@@ -178,6 +181,18 @@ impl TrackingRecorder {
     /// Rod-side pressures, Pa (NaN where not recorded).
     pub fn pressure_rod(&self) -> &[f64] {
         &self.pressure_rod
+    }
+
+    /// ITAE of the tracking error so far, `integral t |r - y| dt` in m s^2 with `t` from
+    /// the first sample ([`itae`]): the PSO's fitness. `None` when a sample is not finite.
+    pub fn itae(&self) -> Option<f64> {
+        let errors: Vec<f64> = self
+            .reference
+            .iter()
+            .zip(&self.position)
+            .map(|(r, y)| r - y)
+            .collect();
+        itae(&self.times, &errors)
     }
 
     /// The metrics so far; `step` = `(from, to, at)` of a single-step reference.
@@ -286,7 +301,7 @@ impl TrackingRecorder {
 }
 
 /// Who sent a frame, as the harness sees it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FrameSource {
     /// The harness's own frames (the plant's sensors, `Sync`, references, status).
@@ -307,12 +322,12 @@ impl FrameSource {
 }
 
 /// The period statistics of one CAN id from one sender (µs).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PeriodStats {
     /// The id as candump writes it, `0x010` (eight hex digits: extended).
     pub id: String,
     /// The bench message it carries (`null`: not a bench id).
-    pub name: Option<&'static str>,
+    pub name: Option<std::borrow::Cow<'static, str>>,
     /// `plant` or `controller`.
     pub source: FrameSource,
     /// Frames seen.
@@ -440,7 +455,9 @@ impl PeriodRecorder {
                 };
                 PeriodStats {
                     id: hex,
-                    name: id.and_then(|id| protocol.kind_of(id)).map(|k| k.dbc_name()),
+                    name: id
+                        .and_then(|id| protocol.kind_of(id))
+                        .map(|k| k.dbc_name().into()),
                     source,
                     frames: iv.frames,
                     period_mean_us: iv.mean,
@@ -459,7 +476,7 @@ impl PeriodRecorder {
 }
 
 /// Percentiles of a latency sample, µs.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Latency {
     /// Median.
     pub p50: f64,
@@ -492,8 +509,44 @@ impl Latency {
     }
 }
 
+/// ITAE `integral of t |e(t)| dt` by the trapezoidal rule over samples `(t_i, e_i)`, with
+/// `t` measured from the first sample. `times` must be non-decreasing and as long as
+/// `errors`; returns `None` otherwise or when a value is not finite.
+pub fn itae(times: &[f64], errors: &[f64]) -> Option<f64> {
+    if times.len() != errors.len() {
+        return None;
+    }
+    let Some(&t0) = times.first() else {
+        return Some(0.0);
+    };
+    let mut sum = 0.0;
+    for i in 1..times.len() {
+        let (ta, tb) = (times[i - 1] - t0, times[i] - t0);
+        let (ea, eb) = (errors[i - 1], errors[i]);
+        if !(ta.is_finite() && tb.is_finite() && ea.is_finite() && eb.is_finite()) || tb < ta {
+            return None;
+        }
+        sum += 0.5 * (tb - ta) * (ta * ea.abs() + tb * eb.abs());
+    }
+    Some(sum)
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn itae_of_a_constant_error() {
+        // integral_0^2 t * 0.5 dt = 1.
+        let t: Vec<f64> = (0..=200).map(|i| i as f64 * 0.01).collect();
+        let e = vec![-0.5; t.len()];
+        assert!((super::itae(&t, &e).unwrap() - 1.0).abs() < 1e-12);
+        assert_eq!(super::itae(&t[..3], &e[..2]), None);
+        let mut rec = super::TrackingRecorder::default();
+        for &ti in &t {
+            rec.push(ti, 0.1, 0.6, 0.0);
+        }
+        assert!((rec.itae().unwrap() - 1.0).abs() < 1e-12);
+    }
+
     use super::*;
 
     #[test]

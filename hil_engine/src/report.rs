@@ -13,10 +13,10 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::metrics::{Latency, PeriodStats, TrackingMetrics, TrackingRecorder};
-use crate::scenario::Scenario;
+use crate::scenario::{Mode, Scenario};
 use crate::types::{BadFrames, FaultEvent};
 
 /// Version of the `report.json` schema. 1.1 added (additively) per-step metrics
@@ -25,9 +25,22 @@ use crate::types::{BadFrames, FaultEvent};
 /// criteria on them.
 pub const SCHEMA_VERSION: &str = "1.2";
 
+/// What a run gives back: its [`Report`] (what `report.json` holds), the in-memory
+/// [`Evidence`] behind it, and where its files are. Callers take what they need from
+/// these types; nothing they need is left to be read back from the run's files.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// The verdict and the figures.
+    pub report: Report,
+    /// The recorded series (per cylinder, per answered tick).
+    pub evidence: Evidence,
+    /// The run directory (`bus.log`, `signals.csv`, `timing.csv`, the controller's output).
+    pub out_dir: PathBuf,
+}
+
 /// What the run recorded beyond its figures: the time series the human report's charts
-/// are drawn from. Kept in memory by the runner (not read back from `signals.csv`);
-/// not part of `report.json`.
+/// are drawn from and the tuner's ITAE is taken from. Kept in memory by the runner (not
+/// read back from `signals.csv`); not part of `report.json`.
 #[derive(Debug, Clone, Default)]
 pub struct Evidence {
     /// Per cylinder, in bus order: its name and samples.
@@ -37,7 +50,7 @@ pub struct Evidence {
 }
 
 /// The outcome of a run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Verdict {
     /// Every criterion passed.
@@ -72,7 +85,7 @@ impl Verdict {
 }
 
 /// Bus and timing figures.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct CanReport {
     /// Ticks without a `Valve_Cmd` within the response timeout.
     pub deadline_misses: u64,
@@ -109,7 +122,7 @@ pub struct CanReport {
 }
 
 /// One cylinder's results.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CylinderReport {
     /// The metrics, flattened into the cylinder's object.
     #[serde(flatten)]
@@ -117,7 +130,7 @@ pub struct CylinderReport {
 }
 
 /// One evaluated criterion.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CriterionResult {
     /// `bucket.max_abs_error_mm`, `can.deadline_misses`, ...
     pub name: String,
@@ -132,7 +145,7 @@ pub struct CriterionResult {
 /// How one `--rerun` destination did (`report.json`'s `rerun`). The serialisable twin of
 /// `hil_rerun::SinkReport`: the report's schema is the same whether or not this `hil` was
 /// built with the `rerun` feature (which alone pulls in `hil_rerun`).
-#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RerunSinkReport {
     /// `spawn`, `connect URL` or `save FILE`.
     pub sink: String,
@@ -149,10 +162,11 @@ pub struct RerunSinkReport {
 }
 
 /// `report.json`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Report {
-    /// [`SCHEMA_VERSION`].
-    pub schema_version: &'static str,
+    /// [`SCHEMA_VERSION`] for the reports this build writes; what a report read back
+    /// says it is.
+    pub schema_version: String,
     /// Scenario name.
     pub scenario: String,
     /// Scenario file.
@@ -161,8 +175,8 @@ pub struct Report {
     pub verdict: Verdict,
     /// Why, in words.
     pub reason: String,
-    /// `lockstep`.
-    pub mode: &'static str,
+    /// `lockstep` or `realtime`.
+    pub mode: Mode,
     /// Seed.
     pub seed: u64,
     /// Control period, s.
@@ -193,17 +207,11 @@ pub struct Report {
     pub fault_counts: BTreeMap<String, u64>,
     /// Real-time runs only: pacing, scheduling granted, cycle lateness, plant step times
     /// (`docs/realtime.md`).
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub realtime: Option<crate::realtime::RealtimeReport>,
     /// Runs with `--rerun` only: how each recording destination did (`docs/rerun.md`).
-    #[serde(skip_serializing_if = "Vec::is_empty")]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub rerun: Vec<RerunSinkReport>,
-    /// The run directory.
-    #[serde(skip)]
-    pub out_dir: PathBuf,
-    /// The recorded time series, for `report.md` (not serialised).
-    #[serde(skip)]
-    pub evidence: Evidence,
 }
 
 impl Report {
@@ -234,12 +242,12 @@ impl Report {
         };
         let f = &scenario.file;
         Report {
-            schema_version: SCHEMA_VERSION,
+            schema_version: SCHEMA_VERSION.to_string(),
             scenario: f.name.clone(),
             scenario_file: scenario.path.display().to_string(),
             verdict,
             reason,
-            mode: f.mode.as_str(),
+            mode: f.mode,
             seed: f.seed,
             period_s: f.period,
             sim_time_s,
@@ -260,8 +268,6 @@ impl Report {
             fault_counts,
             realtime: None,
             rerun: Vec::new(),
-            out_dir: PathBuf::new(),
-            evidence: Evidence::default(),
         }
     }
 

@@ -7,10 +7,10 @@
 //! made the others import it back (record -> report -> runner -> metrics -> record).
 
 use bench_can::protocol::EStopMsg;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Bad frames from the controller, by kind.
-#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct BadFrames {
     /// Ids the bench protocol does not have.
     pub unknown_id: u64,
@@ -34,7 +34,7 @@ impl BadFrames {
 }
 
 /// Something that happened during the run: an injected fault, or what the runner saw.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct FaultEvent {
     /// Virtual time, s.
     pub t_s: f64,
@@ -45,33 +45,63 @@ pub struct FaultEvent {
     /// Details.
     pub detail: String,
     /// `bus` or `plant` for an injected fault (absent for what the runner observed).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub layer: Option<&'static str>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub layer: Option<Layer>,
     /// Index of the injected fault in the scenario's `[[faults]]`.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fault: Option<usize>,
     /// Bus fault: the side, `send` (harness -> controller) or `recv`.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub direction: Option<String>,
     /// Bus fault: the frame's id, `0x020`.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub id: Option<String>,
     /// Plant fault: its target (`bucket.position`, `bucket.valve`, `supply`, ...).
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub target: Option<String>,
     /// Plant fault: `on` or `off`.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub state: Option<&'static str>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state: Option<Switch>,
     /// E-stop (kind `estop`): the request's decoded `source` and `reason`.
     #[serde(flatten)]
     pub estop: Option<EStopInfo>,
+}
+
+/// Which layer an injected fault acts in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Layer {
+    /// On the harness's side of the CAN bus (drop, delay, corrupt, bus-off, ...).
+    Bus,
+    /// Inside the plant (sensor bias, stuck valve, leakage, ...).
+    Plant,
+}
+
+impl Layer {
+    /// As in the report.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Layer::Bus => "bus",
+            Layer::Plant => "plant",
+        }
+    }
+}
+
+/// A scheduled plant fault's window opening or closing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Switch {
+    /// The window opened: the fault acts from this tick's step.
+    On,
+    /// The window closed.
+    Off,
 }
 
 /// An `EStop_Req`'s decoded source and reason, in the report's `faults[]` event (kind
 /// `estop`): `source` `controller`, `operator`, `harness` or `unknown`; `reason`
 /// `button`, `controller_fault`, `tracking_error`, `comm_loss`, `watchdog` or
 /// `unspecified` (the DBC's value tables, in snake case).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct EStopInfo {
     /// Who asked.
     pub source: String,

@@ -25,6 +25,7 @@ use serde::{Deserialize, Serialize};
 use super::plan::{Plan, PlannedRun};
 use super::results::{RunResult, report_path};
 use crate::report;
+use hil_engine::report::{Report, Verdict};
 use hil_engine::runner::{self, RunError, RunOptions};
 use hil_engine::scenario::Scenario;
 
@@ -64,11 +65,12 @@ pub fn status(dir: &Path, run: &PlannedRun) -> Status {
         .ok()
         .and_then(|t| serde_json::from_str::<RunFile>(&t).ok())
         .is_some_and(|f| f.run.id == run.id && f.run.overrides == run.overrides);
+    // A report that does not parse (cut short, or of another schema) is not complete.
     let report = std::fs::read_to_string(report_path(dir))
         .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+        .and_then(|t| serde_json::from_str::<Report>(&t).ok());
     match report {
-        Some(r) if same_run && r.get("verdict").and_then(|v| v.as_str()) != Some("aborted") => {
+        Some(r) if same_run && r.verdict != Verdict::Aborted => {
             Status::Complete(RunResult::from_report(&run.id, &r))
         }
         _ => Status::Partial,
@@ -164,12 +166,11 @@ fn run_one(plan: &Plan, run: &PlannedRun, dir: &Path, stop: Option<&AtomicBool>)
         ..RunOptions::default()
     };
     match runner::run(prepared, &opts) {
-        Ok(report) => {
-            if let Err(e) = report::write(&report, dir) {
+        Ok(outcome) => {
+            if let Err(e) = report::write(&outcome) {
                 return error(e.to_string());
             }
-            let v = serde_json::to_value(&report).unwrap_or_default();
-            RunResult::from_report(&run.id, &v)
+            RunResult::from_report(&run.id, &outcome.report)
         }
         Err(e @ RunError::Supervise(_)) => error(format!("controller could not be started: {e}")),
         Err(e) => error(e.to_string()),

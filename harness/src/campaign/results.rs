@@ -17,6 +17,7 @@ use super::spec::{AxisKind, format_number};
 use super::{CampaignError, exec};
 use crate::plot::{Series, scatter_chart};
 use crate::report::REPORT_FILE;
+use hil_engine::report::Report;
 
 /// The directory of the runs inside an output directory.
 pub const RUNS_DIR: &str = "runs";
@@ -47,55 +48,40 @@ pub struct RunResult {
 }
 
 impl RunResult {
-    /// From a parsed `report.json`.
-    pub fn from_report(id: &str, r: &serde_json::Value) -> RunResult {
-        let s = |k: &str| r.get(k).and_then(|v| v.as_str()).unwrap_or("").to_string();
-        let f = |v: Option<&serde_json::Value>| v.and_then(serde_json::Value::as_f64);
+    /// From a run's report (in memory, or `report.json` read back on a resume or merge).
+    pub fn from_report(id: &str, r: &Report) -> RunResult {
         let mut metrics = BTreeMap::new();
-        if let Some(cyl) = r.get("cylinders").and_then(|c| c.as_object()) {
-            for (name, m) in cyl {
-                for k in [
-                    "max_abs_error_mm",
-                    "mean_abs_error_mm",
-                    "std_error_mm",
-                    "rmse_mm",
-                ] {
-                    if let Some(x) = f(m.get(k)) {
-                        metrics.insert(format!("{name}.{k}"), x);
-                    }
-                }
+        for (name, c) in &r.cylinders {
+            let m = &c.metrics;
+            for (k, v) in [
+                ("max_abs_error_mm", m.max_abs_error_mm),
+                ("mean_abs_error_mm", m.mean_abs_error_mm),
+                ("std_error_mm", m.std_error_mm),
+                ("rmse_mm", m.rmse_mm),
+            ] {
+                metrics.insert(format!("{name}.{k}"), v);
             }
         }
-        if let Some(can) = r.get("can") {
-            for k in ["deadline_misses", "frames_lost"] {
-                if let Some(x) = f(can.get(k)) {
-                    metrics.insert(format!("can.{k}"), x);
-                }
-            }
-            if let Some(b) = can.get("bad_frames").and_then(|b| b.as_object()) {
-                let total: f64 = b
-                    .iter()
-                    .filter(|(k, _)| *k != "alive_gaps")
-                    .filter_map(|(_, v)| v.as_f64())
-                    .sum();
-                metrics.insert("can.bad_frames".into(), total);
-            }
+        for (k, v) in [
+            ("deadline_misses", r.can.deadline_misses),
+            ("frames_lost", r.can.frames_lost),
+            ("bad_frames", r.can.bad_frames.total()),
+        ] {
+            metrics.insert(format!("can.{k}"), v as f64);
         }
-        let safe_state = r
-            .get("fault_counts")
-            .and_then(|c| c.get("safe_state"))
-            .and_then(|n| n.as_u64())
-            .is_some_and(|n| n > 0);
-        let sim = f(r.get("sim_time_s")).unwrap_or(0.0);
-        let rtf = f(r.get("realtime_factor")).unwrap_or(0.0);
+        let safe_state = r.fault_counts.get("safe_state").is_some_and(|n| *n > 0);
         RunResult {
             id: id.to_string(),
-            verdict: s("verdict"),
-            reason: s("reason"),
+            verdict: r.verdict.as_str().to_string(),
+            reason: r.reason.clone(),
             safe_state,
             metrics,
-            wall_time_s: f(r.get("wall_time_s")).unwrap_or(0.0),
-            loop_time_s: if rtf > 0.0 { sim / rtf } else { 0.0 },
+            wall_time_s: r.wall_time_s,
+            loop_time_s: if r.realtime_factor > 0.0 {
+                r.sim_time_s / r.realtime_factor
+            } else {
+                0.0
+            },
         }
     }
 

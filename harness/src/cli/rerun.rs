@@ -82,8 +82,7 @@ mod on {
 
         /// Ends the recording with the run's verdict and puts how it went into the report.
         pub fn finish(self, report: &mut Report) {
-            let json = serde_json::to_value(&*report).unwrap_or_default();
-            report.rerun = self.0.into_inner().finish(&json);
+            report.rerun = self.0.into_inner().finish(report);
             print_reports(&report.rerun);
         }
     }

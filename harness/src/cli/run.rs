@@ -215,8 +215,8 @@ pub fn run(a: Args) -> CliResult {
         &rt,
     );
     progress.finish();
-    let mut report = match result {
-        Ok(r) => r,
+    let mut outcome = match result {
+        Ok(o) => o,
         Err(e @ RunError::Supervise(_)) => {
             return Err(Failure {
                 exit: Exit::ControllerFault,
@@ -230,10 +230,11 @@ pub fn run(a: Args) -> CliResult {
         Err(e) => return Err(e).internal(),
     };
     if let Some(live) = live {
-        live.finish(&mut report);
+        live.finish(&mut outcome.report);
     }
-    report::write(&report, &out).internal()?;
-    print!("{}", report::summary(&report));
+    report::write(&outcome).internal()?;
+    print!("{}", report::summary(&outcome));
+    let report = &outcome.report;
     if let Some(rt) = &report.realtime {
         print!(
             "{}",

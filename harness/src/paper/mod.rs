@@ -417,7 +417,7 @@ pub fn run(spec: &PaperSpec, stop: Option<&AtomicBool>) -> Result<Comparison, Pa
     let results = crate::pool::in_parallel(spec.jobs, jobs, stop, |_, job| {
         let (case, c, step_size_m, prepared) = job;
         let dir = prepared.out_dir.clone();
-        let rep = runner::run(
+        let outcome = runner::run(
             prepared,
             &RunOptions {
                 stop,
@@ -429,10 +429,11 @@ pub fn run(spec: &PaperSpec, stop: Option<&AtomicBool>) -> Result<Comparison, Pa
             controller: c.label,
             source,
         })?;
-        report::write(&rep, &dir).map_err(|e| PaperError::Io {
+        report::write(&outcome).map_err(|e| PaperError::Io {
             path: dir.clone(),
             message: e.to_string(),
         })?;
+        let rep = &outcome.report;
         if rep.verdict == Verdict::Aborted {
             return Err(PaperError::Aborted);
         }

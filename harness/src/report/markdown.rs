@@ -13,10 +13,11 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::{Report, ReportError, write_file};
+use super::{ReportError, write_file};
 use crate::plot::{self, Series};
 use hil_engine::metrics::TrackingRecorder;
 use hil_engine::record::{LOG_FILE, SIGNALS_FILE};
+use hil_engine::report::Outcome;
 
 /// The human report's file name.
 pub const REPORT_MD_FILE: &str = "report.md";
@@ -46,16 +47,16 @@ fn chart_file(cylinder: &str, kind: &str) -> String {
 }
 
 /// Draws the charts into `dir/plots/` and writes `dir/report.md`.
-pub(super) fn write(report: &Report, dir: &Path) -> Result<(), ReportError> {
+pub(super) fn write(outcome: &Outcome, dir: &Path) -> Result<(), ReportError> {
     let plots = dir.join(PLOTS_DIR);
     std::fs::create_dir_all(&plots).map_err(|source| hil_engine::record::RecordError::Io {
         path: plots.clone(),
         source,
     })?;
-    for (name, rec) in &report.evidence.cylinders {
+    for (name, rec) in &outcome.evidence.cylinders {
         draw_cylinder(&plots, name, rec)?;
     }
-    let lat = &report.evidence.latency_us;
+    let lat = &outcome.evidence.latency_us;
     plot::histogram(
         &plots.join(LATENCY_CHART),
         "controller latency (Sync sent to Valve_Cmd received)",
@@ -63,7 +64,7 @@ pub(super) fn write(report: &Report, dir: &Path) -> Result<(), ReportError> {
         lat,
         (lat.len() as f64).sqrt().clamp(10.0, 60.0) as usize,
     )?;
-    write_file(&dir.join(REPORT_MD_FILE), &markdown(report))?;
+    write_file(&dir.join(REPORT_MD_FILE), &markdown(outcome))?;
     Ok(())
 }
 
@@ -126,7 +127,8 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 }
 
 /// The text of `report.md` (images linked relative to the run directory).
-pub fn markdown(r: &Report) -> String {
+pub fn markdown(outcome: &Outcome) -> String {
+    let r = &outcome.report;
     let mut s = String::new();
     // Writing to a String cannot fail: the results are ignored throughout.
     let _ = writeln!(s, "# Run report: {}\n", r.scenario);
@@ -140,7 +142,7 @@ pub fn markdown(r: &Report) -> String {
     let rows = [
         ("scenario file", format!("`{}`", r.scenario_file)),
         ("schema", r.schema_version.to_string()),
-        ("mode", r.mode.to_string()),
+        ("mode", r.mode.as_str().to_string()),
         ("seed", r.seed.to_string()),
         ("control period", format!("{} ms", r.period_s * 1e3)),
         (
@@ -220,7 +222,7 @@ pub fn markdown(r: &Report) -> String {
     }
 
     s.push_str("\n## Charts\n\n");
-    for (name, _) in &r.evidence.cylinders {
+    for (name, _) in &outcome.evidence.cylinders {
         let _ = writeln!(s, "### {name}\n");
         for (kind, title, _) in CYLINDER_CHARTS {
             let _ = writeln!(
@@ -294,7 +296,7 @@ pub fn markdown(r: &Report) -> String {
                 "| {} | `{}` | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
                 p.source.as_str(),
                 p.id,
-                p.name.unwrap_or("(not a bench id)"),
+                p.name.as_deref().unwrap_or("(not a bench id)"),
                 p.frames,
                 p.period_mean_us,
                 p.period_std_us,
@@ -335,7 +337,7 @@ pub fn markdown(r: &Report) -> String {
                 "| {:.3} | {} | {} | {} |",
                 e.t_s,
                 cell(&e.kind),
-                e.layer.unwrap_or("observed"),
+                e.layer.map_or("observed", |l| l.as_str()),
                 cell(&e.detail)
             );
         }
@@ -360,8 +362,8 @@ pub fn markdown(r: &Report) -> String {
 
 /// The chart files `report.md` links, relative to the run directory (for tests and
 /// tools that collect the report).
-pub fn chart_files(report: &Report) -> Vec<PathBuf> {
-    let mut v: Vec<PathBuf> = report
+pub fn chart_files(outcome: &Outcome) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = outcome
         .evidence
         .cylinders
         .iter()
@@ -403,7 +405,7 @@ mod tests {
         )
         .unwrap();
         let sc = hil_engine::scenario::Scenario::load(&path).unwrap();
-        let mut r = Report::new(
+        let report = hil_engine::report::Report::new(
             &sc,
             None,
             0.0,
@@ -414,11 +416,16 @@ mod tests {
             Vec::new(),
             Default::default(),
         );
-        r.evidence
+        let mut o = Outcome {
+            report,
+            evidence: Default::default(),
+            out_dir: dir.path().to_path_buf(),
+        };
+        o.evidence
             .cylinders
             .push(("arm".into(), TrackingRecorder::default()));
-        let md = markdown(&r);
-        let files = chart_files(&r);
+        let md = markdown(&o);
+        let files = chart_files(&o);
         assert_eq!(files.len(), 5);
         for f in &files {
             assert!(

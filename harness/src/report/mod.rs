@@ -8,7 +8,7 @@
 use std::path::Path;
 
 use hil_engine::record::RecordError;
-use hil_engine::report::{Report, Verdict};
+use hil_engine::report::{Outcome, Report, Verdict};
 
 use crate::plot::PlotError;
 
@@ -33,13 +33,14 @@ pub const REPORT_FILE: &str = "report.json";
 pub const JUNIT_FILE: &str = "junit.xml";
 
 /// Writes `report.json`, `junit.xml` and the human report (`report.md` and its charts
-/// in `plots/`, see [`markdown()`]) into `dir`.
-pub fn write(report: &Report, dir: &Path) -> Result<(), ReportError> {
+/// in `plots/`, see [`markdown()`]) into the run's directory.
+pub fn write(outcome: &Outcome) -> Result<(), ReportError> {
+    let (report, dir) = (&outcome.report, outcome.out_dir.as_path());
     let mut json = serde_json::to_string_pretty(report).unwrap_or_default();
     json.push('\n');
     write_file(&dir.join(REPORT_FILE), &json)?;
     write_file(&dir.join(JUNIT_FILE), &junit(report))?;
-    markdown::write(report, dir)
+    markdown::write(outcome, dir)
 }
 
 /// Writes one file of the run directory.
@@ -95,7 +96,8 @@ pub fn junit(report: &Report) -> String {
 }
 
 /// The terminal summary.
-pub fn summary(report: &Report) -> String {
+pub fn summary(outcome: &Outcome) -> String {
+    let report = &outcome.report;
     let mut s = format!(
         "scenario {}  verdict {}  ({})\n  sim {:.3} s in {:.3} s wall: {:.1}x real time; seed {}\n",
         report.scenario,
@@ -166,10 +168,10 @@ pub fn summary(report: &Report) -> String {
             ));
         }
     }
-    s.push_str(&format!("  run directory: {}\n", report.out_dir.display()));
+    s.push_str(&format!("  run directory: {}\n", outcome.out_dir.display()));
     s.push_str(&format!(
         "  human report: {}\n",
-        report.out_dir.join(REPORT_MD_FILE).display()
+        outcome.out_dir.join(REPORT_MD_FILE).display()
     ));
     s
 }

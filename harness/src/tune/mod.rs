@@ -13,7 +13,7 @@
 //!
 //! * `ITAE_s = integral of t |e(t)| dt` over the whole run, with `e` the tracking error of
 //!   every controlled cylinder in metres (summed over cylinders) and `t` from the run's
-//!   start, by the trapezoidal rule from the run's `signals.csv` ([`itae_of_run`]) — the
+//!   start, by the trapezoidal rule over the run's in-memory evidence ([`itae_of`]) — the
 //!   true rod position, as for every metric; m s^2;
 //! * `TV_s`, the total variation `sum |u_k - u_(k-1)|` of the valve command over the run,
 //!   summed over the controlled cylinders: the run report's `command_total_variation_v`,
@@ -100,7 +100,7 @@ use controllers::{Algorithm, Gains, GainsError, Pso, PsoConfig, PsoError};
 use plant_models::Registry;
 use serde::Serialize;
 
-use hil_engine::report::Verdict;
+use hil_engine::report::{Evidence, Verdict};
 use hil_engine::runner::{self, RunOptions};
 use hil_engine::scenario::{Scenario, ScenarioError};
 
@@ -714,49 +714,20 @@ pub struct TuneOutcome {
     pub wall_time_s: f64,
 }
 
-/// ITAE of a finished run from its `signals.csv`: `integral t |e| dt` with `e` in metres
-/// (the `<cyl>_error_mm` columns / 1000, summed over `cylinders`) and `t` from the first
-/// sample. `None` if the file lacks a column or holds a non-finite value.
-pub fn itae_of_run(run_dir: &Path, cylinders: &[String]) -> Result<Option<f64>, TuneError> {
-    let path = run_dir.join("signals.csv");
-    let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name);
-    let Some(t_col) = col("t_s") else {
-        return Ok(None);
-    };
-    let Some(e_cols) = cylinders
+/// ITAE of a finished run, summed over `cylinders`: each cylinder's
+/// [`TrackingRecorder::itae`](hil_engine::metrics::TrackingRecorder::itae) from the run's
+/// in-memory [`Evidence`]. `None` if a cylinder is not in the run or a sample is not finite.
+pub fn itae_of(evidence: &Evidence, cylinders: &[String]) -> Option<f64> {
+    cylinders
         .iter()
-        .map(|c| col(&format!("{c}_error_mm")))
-        .collect::<Option<Vec<usize>>>()
-    else {
-        return Ok(None);
-    };
-    let mut times = Vec::new();
-    let mut errors = vec![Vec::new(); e_cols.len()];
-    for line in lines {
-        let fields: Vec<&str> = line.split(',').collect();
-        let num = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok());
-        let Some(t) = num(t_col) else {
-            return Ok(None);
-        };
-        times.push(t);
-        for (k, &c) in e_cols.iter().enumerate() {
-            let Some(e) = num(c) else {
-                return Ok(None);
-            };
-            errors[k].push(e * 1e-3);
-        }
-    }
-    let mut sum = 0.0;
-    for e in &errors {
-        match controllers::itae(&times, e) {
-            Some(v) => sum += v,
-            None => return Ok(None),
-        }
-    }
-    Ok(Some(sum))
+        .map(|c| {
+            evidence
+                .cylinders
+                .iter()
+                .find(|(name, _)| name == c)
+                .and_then(|(_, rec)| rec.itae())
+        })
+        .sum()
 }
 
 /// One scenario as the evaluator runs it.
@@ -858,8 +829,11 @@ impl Evaluator<'_> {
         );
         let mut deadline_misses = 0;
         let mut tv = None;
-        let status = match result {
-            Ok(report) => {
+        let mut itae = None;
+        let status = match &result {
+            Ok(outcome) => {
+                let report = &outcome.report;
+                itae = itae_of(&outcome.evidence, &case.cylinders);
                 deadline_misses = report.can.deadline_misses;
                 // The run report's total variation, as `hil paper` reports it.
                 tv = case
@@ -880,11 +854,9 @@ impl Evaluator<'_> {
             }
             Err(e) => EvalStatus::Penalised(e.to_string()),
         };
-        let mut itae = None;
         let status = match status {
-            EvalStatus::Completed => match itae_of_run(&run_dir, &case.cylinders)? {
+            EvalStatus::Completed => match itae {
                 Some(v) if v.is_finite() => {
-                    itae = Some(v);
                     match tv {
                         Some(t) if t.is_finite() => EvalStatus::Completed,
                         // Only a TV term in the fitness needs it.
@@ -1509,19 +1481,21 @@ mod tests {
     }
 
     #[test]
-    fn itae_from_signals_csv() {
-        let dir = tempfile::tempdir().unwrap();
-        // e = 2 mm constant for t in 0..1 s: integral t * 0.002 dt = 0.001.
-        let mut csv = String::from("t_s,safe_state,bucket_error_mm\n");
+    fn itae_sums_the_named_cylinders_of_the_evidence() {
+        // e = 2 mm constant for t in 0..1 s: integral t * 0.002 dt = 0.001 per cylinder.
+        let mut rec = hil_engine::metrics::TrackingRecorder::default();
         for i in 0..=100 {
-            csv.push_str(&format!("{},0,-2\n", i as f64 * 0.01));
+            rec.push(i as f64 * 0.01, 0.1, 0.102, 0.0);
         }
-        std::fs::write(dir.path().join("signals.csv"), csv).unwrap();
-        let v = itae_of_run(dir.path(), &["bucket".into()])
-            .unwrap()
-            .unwrap();
-        assert!((v - 0.001).abs() < 1e-12, "{v}");
-        assert_eq!(itae_of_run(dir.path(), &["arm".into()]).unwrap(), None);
+        let evidence = Evidence {
+            cylinders: vec![("bucket".into(), rec.clone()), ("arm".into(), rec)],
+            latency_us: Vec::new(),
+        };
+        let one = itae_of(&evidence, &["bucket".into()]).unwrap();
+        assert!((one - 0.001).abs() < 1e-12, "{one}");
+        let both = itae_of(&evidence, &["bucket".into(), "arm".into()]).unwrap();
+        assert!((both - 0.002).abs() < 1e-12, "{both}");
+        assert_eq!(itae_of(&evidence, &["boom".into()]), None);
     }
 
     fn case(itae: f64, tv: f64) -> CaseResult {

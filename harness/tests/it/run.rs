@@ -66,6 +66,12 @@ fn bucket_step_passes_with_every_output_file() {
     assert_eq!(junit.matches("<testcase").count(), 5);
     assert!(!junit.contains("<failure"));
     assert!(d.stdout.contains("verdict PASS"), "{}", d.stdout);
+    // report.json reads back into the engine's typed report (as a campaign resume or a
+    // merge does) and writes back to the same bytes.
+    let text = read(&out.join("report.json"));
+    let typed: hil_engine::report::Report = serde_json::from_str(&text).unwrap();
+    assert_eq!(typed.schema_version, hil_engine::report::SCHEMA_VERSION);
+    assert_eq!(serde_json::to_string_pretty(&typed).unwrap() + "\n", text);
     eprintln!(
         "step: max {max:.2} mm, mean {mean:.2} mm, rtf {:.1}",
         num(&r["realtime_factor"])

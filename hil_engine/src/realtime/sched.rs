@@ -20,7 +20,7 @@
 //! [`Applied`] undoes all of it when dropped (the library may be used by a longer-lived
 //! program than `hil`).
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// What to ask for.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -57,7 +57,7 @@ impl Default for Request {
 }
 
 /// What was granted, as `report.json` says it (`realtime.granted`).
-#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Granted {
     /// The harness thread runs under `SCHED_FIFO`.
     pub sched_fifo: bool,
@@ -76,10 +76,10 @@ pub struct Granted {
 }
 
 /// One request the system refused (`realtime.refused[]`).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Refusal {
     /// `sched_fifo`, `cpu`, `controller_cpu` or `mlock`.
-    pub what: &'static str,
+    pub what: std::borrow::Cow<'static, str>,
     /// The errno (0 when refused before asking, e.g. a CPU that does not exist).
     pub errno: i32,
     /// In words: `EPERM: Operation not permitted`.
@@ -117,7 +117,7 @@ fn refusal(what: &'static str, err: std::io::Error) -> Refusal {
         text.truncate(i);
     }
     Refusal {
-        what,
+        what: what.into(),
         errno,
         error: format!("{}: {text}", errno_name(errno)),
     }
@@ -206,7 +206,7 @@ pub fn apply(req: &Request) -> Applied {
         let before = allowed_cpus();
         if !before.contains(&cpu) {
             a.refused.push(Refusal {
-                what: "cpu",
+                what: "cpu".into(),
                 errno: libc::EINVAL,
                 error: format!("EINVAL: CPU {cpu} is not one this process may use ({before:?})"),
             });

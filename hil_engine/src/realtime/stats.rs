@@ -5,7 +5,7 @@
 //! buckets, and the buckets of [`Histogram`] are for plots and eyes. Percentiles are
 //! nearest-rank, [`Latency`]'s.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::metrics::Latency;
 
@@ -20,7 +20,7 @@ pub const BUCKETS_US: [f64; 13] = [
 /// Counts of samples per bucket: `le_us[i]` is bucket i's upper bound (inclusive),
 /// `counts[i]` the samples above the previous bound and at most it, `above` those over
 /// the last bound.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Histogram {
     /// Upper bounds, µs.
     pub le_us: Vec<f64>,
@@ -76,7 +76,7 @@ impl TickTimes {
 }
 
 /// `report.json`'s `realtime` object (absent in lockstep runs).
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RealtimeReport {
     /// The spin window before each deadline, µs.
     pub spin_us: f64,

@@ -12,13 +12,13 @@ use bench_can::protocol::{BenchMessage, MessageKind, PlantMode, PlantStatusMsg};
 use super::tick::send;
 use super::{End, FINISH_WAIT, Run, RunBus, RunError, STOP_GRACE};
 use crate::metrics::Latency;
-use crate::report::{CanReport, CylinderReport, Evidence, Report, Verdict};
+use crate::report::{CanReport, CylinderReport, Evidence, Outcome, Report, Verdict};
 use crate::supervise::Ended;
 
 impl<B: RunBus> Run<'_, B> {
     /// Ends the run that ended as `end`: stops the controller, flushes the recorders,
-    /// returns the report.
-    pub(super) fn finish(mut self, end: End) -> Result<Report, RunError> {
+    /// returns the report and the evidence.
+    pub(super) fn finish(mut self, end: End) -> Result<Outcome, RunError> {
         let loop_wall = self.tick_loop_start.elapsed().as_secs_f64();
         // The normal scheduler again before anything waits on the controller.
         let realtime_report = self.clock.take().map(|clock| {
@@ -78,12 +78,14 @@ impl<B: RunBus> Run<'_, B> {
         report.controller = self.controller_argv;
         report.controller_pid = Some(self.ctrl.pid());
         report.controller_end = Some(describe(&ended, stopped_by_us));
-        report.out_dir = self.prepared.out_dir.clone();
-        report.evidence = Evidence {
-            cylinders: self.names.into_iter().zip(self.trackers).collect(),
-            latency_us: self.counters.latency_us,
-        };
-        Ok(report)
+        Ok(Outcome {
+            report,
+            evidence: Evidence {
+                cylinders: self.names.into_iter().zip(self.trackers).collect(),
+                latency_us: self.counters.latency_us,
+            },
+            out_dir: self.prepared.out_dir.clone(),
+        })
     }
 
     /// A completed run: `Plant_Status` in mode `Finished` (stamped at the end of the last

@@ -19,7 +19,7 @@ use bench_can::protocol::{
 };
 
 use super::MAX_EVENTS_PER_KIND;
-use crate::types::{BadFrames, EStopInfo, FaultEvent};
+use crate::types::{BadFrames, EStopInfo, FaultEvent, Layer};
 
 /// The run's counts and events, for the report's `can` section and `faults[]`.
 pub(super) struct Counters {
@@ -84,7 +84,7 @@ impl Counters {
                 t_s: e.at.as_secs_f64(),
                 kind: e.kind.name().to_string(),
                 detail: e.detail,
-                layer: Some("bus"),
+                layer: Some(Layer::Bus),
                 fault: index.get(e.fault).copied(),
                 direction: e.direction.map(|d| d.to_string()),
                 id: e.id.map(|id| format!("0x{id:03X}")),

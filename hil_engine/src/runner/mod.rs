@@ -101,7 +101,7 @@
 //! * `tick` — one tick: the leftovers of the last one, plant faults, the plant's frames,
 //!   the controller's answer, the watchdog, the command applied and the step recorded;
 //! * `finish` — the controller told and stopped, the recorders flushed, the metrics and
-//!   the [`Report`].
+//!   the [`Outcome`].
 //!
 //! Under them, `inbound` checks every frame received (the same checks in all three
 //! stages), `plant_faults` switches the scenario's plant faults, and `bus` is the
@@ -122,7 +122,7 @@ use plant_models::{FaultError, StepError};
 use crate::metrics::{PeriodRecorder, TrackingRecorder};
 use crate::realtime::{self, RealtimeOptions};
 use crate::record::{Observer, RecordError, Recorder};
-use crate::report::Report;
+use crate::report::Outcome;
 use crate::scenario::{FaultSchedule, Mode, Prepared};
 use crate::supervise::{SuperviseError, Supervised};
 use crate::types::CylinderRow;
@@ -140,7 +140,7 @@ use inbound::{Counters, Watch};
 use startup::Grants;
 
 /// Why a run could not be carried out at all (as opposed to a run that ended badly,
-/// which is a [`Report`] with its verdict).
+/// which is an [`Outcome`] whose report has its verdict).
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
     /// The bus could not be hosted (virtual) or opened (SocketCAN): invalid input, the
@@ -207,9 +207,9 @@ enum End {
 }
 
 /// Runs a prepared scenario in its mode (real time with its `[realtime]` settings); writes
-/// the logs into `prepared.out_dir` and returns the report (also for runs that ended
+/// the logs into `prepared.out_dir` and returns the [`Outcome`] (also for runs that ended
 /// badly). The report is not written here (the applications write it: `harness::report::write`).
-pub fn run(prepared: Prepared, opts: &RunOptions<'_>) -> Result<Report, RunError> {
+pub fn run(prepared: Prepared, opts: &RunOptions<'_>) -> Result<Outcome, RunError> {
     // The scenario's `[realtime]` table over the defaults (ignored in lockstep).
     let rt = prepared.scenario.file.realtime.settings().options();
     run_with(prepared, opts, &rt)
@@ -220,7 +220,7 @@ pub fn run_with(
     prepared: Prepared,
     opts: &RunOptions<'_>,
     rt: &RealtimeOptions,
-) -> Result<Report, RunError> {
+) -> Result<Outcome, RunError> {
     let sc = &prepared.scenario.file;
     let (bitrate, data_bitrate) = Protocol::bench().bitrates();
     let wire = WireConfig {
@@ -279,7 +279,7 @@ pub fn run_on<B: RunBus>(
     prepared: Prepared,
     opts: &RunOptions<'_>,
     rt_opts: &RealtimeOptions,
-) -> Result<Report, RunError> {
+) -> Result<Outcome, RunError> {
     let (mut run, ended_early) = Run::start(bus, bus_name, interface, prepared, opts, rt_opts)?;
     let end = match ended_early {
         Some(end) => end,

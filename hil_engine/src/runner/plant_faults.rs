@@ -11,7 +11,7 @@ use plant_models::FaultClass;
 use super::RunError;
 use super::inbound::Counters;
 use crate::scenario::PlantFault;
-use crate::types::FaultEvent;
+use crate::types::{FaultEvent, Layer, Switch};
 
 /// Switches plant faults on at the first tick at or after `start_s` and off at the first
 /// tick at or after `end_s`, recording each switch; `on[i]` is whether `faults[i]` is on.
@@ -38,12 +38,16 @@ pub(super) fn switch(
             plant.clear_fault(&f.target, class)?;
         }
         on[i] = want;
-        let state = if want { "on" } else { "off" };
+        let (state, word) = if want {
+            (Switch::On, "on")
+        } else {
+            (Switch::Off, "off")
+        };
         counters.push(FaultEvent {
             t_s: t,
             kind: class.name().to_string(),
-            detail: format!("{class} {state} on {} ({params})", f.target),
-            layer: Some("plant"),
+            detail: format!("{class} {word} on {} ({params})", f.target),
+            layer: Some(Layer::Plant),
             fault: Some(f.index),
             target: Some(f.target.clone()),
             state: Some(state),

@@ -13,6 +13,7 @@ use bench_can::virtual_bus::{BrokerThread, Client, HostConfig, Stats, fresh_name
 use bench_can::wire_model::WireConfig;
 use bench_can::{BusError, BusState, CanAnyFrame, CanBus, CanFilter, Received, Timestamp};
 use hil_engine::realtime::RealtimeOptions;
+use hil_engine::report::Verdict;
 use hil_engine::runner::{Joined, RunBus, RunOptions, run_on};
 use hil_engine::scenario::Scenario;
 use plant_models::Registry;
@@ -188,7 +189,7 @@ fn estop_at(at: Position) -> (u32, u32) {
         queue: VecDeque::new(),
         done: false,
     };
-    let report = run_on(
+    let outcome = run_on(
         injecting,
         bus,
         "vbus".into(),
@@ -198,9 +199,9 @@ fn estop_at(at: Position) -> (u32, u32) {
     )
     .unwrap();
     drop(broker);
-    let r = serde_json::to_value(&report).unwrap();
-    assert_eq!(r["verdict"], "controller_fault", "{at:?}: {}", r["reason"]);
-    assert_eq!(r["fault_counts"]["estop"], 1, "{at:?}");
+    let r = &outcome.report;
+    assert_eq!(r.verdict, Verdict::ControllerFault, "{at:?}: {}", r.reason);
+    assert_eq!(r.fault_counts.get("estop"), Some(&1), "{at:?}");
 
     let st = statuses(&out.join("bus.log"));
     let shown = st
@@ -215,7 +216,7 @@ fn estop_at(at: Position) -> (u32, u32) {
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let cmd = header.iter().position(|h| *h == "bucket_cmd_v").unwrap();
-    let period = r["period_s"].as_f64().unwrap();
+    let period = r.period_s;
     let rows: Vec<(u32, f64, f64)> = lines
         .map(|l| {
             let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
