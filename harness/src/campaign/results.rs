@@ -9,6 +9,9 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use quick_junit::{TestCase, TestCaseStatus, TestSuite};
 
 use serde::{Deserialize, Serialize};
 
@@ -16,7 +19,7 @@ use super::plan::{AxisInfo, Plan, PlannedRun, SCHEMA_VERSION, Shard};
 use super::spec::{AxisKind, format_number};
 use super::{CampaignError, exec};
 use crate::plot::{Series, scatter_chart};
-use crate::report::REPORT_FILE;
+use crate::report::{self, REPORT_FILE};
 use hil_engine::report::Report;
 
 /// The directory of the runs inside an output directory.
@@ -120,6 +123,17 @@ pub enum CampaignVerdict {
     Fail,
     /// Runs are missing (interrupted, a shard not merged): the criteria cannot be judged.
     Incomplete,
+}
+
+/// As the summaries print it: `PASS`, `FAIL`, `INCOMPLETE`.
+impl std::fmt::Display for CampaignVerdict {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            CampaignVerdict::Pass => "PASS",
+            CampaignVerdict::Fail => "FAIL",
+            CampaignVerdict::Incomplete => "INCOMPLETE",
+        })
+    }
 }
 
 /// One campaign criterion, evaluated.
@@ -356,53 +370,31 @@ fn csv(plan: &Plan, done: &[(&PlannedRun, &RunResult)]) -> Result<String, Campai
     Ok(String::from_utf8_lossy(&bytes).into_owned())
 }
 
-fn xml(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
-
+/// `junit.xml`: one test case per planned run (a run not carried out is skipped).
 fn junit(plan: &Plan, planned: &[&PlannedRun], results: &BTreeMap<String, RunResult>) -> String {
-    let suite = xml(&plan.campaign);
-    let failures = planned
-        .iter()
-        .filter(|p| results.get(&p.id).is_none_or(|r| !r.passed()))
-        .count();
+    let mut suite = TestSuite::new(plan.campaign.as_str());
     let time: f64 = results.values().map(|r| r.wall_time_s).sum();
-    let mut x = format!(
-        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<testsuites>\n<testsuite name=\"{suite}\" tests=\"{}\" failures=\"{failures}\" time=\"{time:.3}\">\n",
-        planned.len()
-    );
+    suite.set_time(Duration::from_secs_f64(time.max(0.0)));
     for p in planned {
-        let _ = write!(
-            x,
-            "  <testcase classname=\"{suite}\" name=\"{}\"",
-            xml(&p.id)
-        );
-        match results.get(&p.id) {
-            Some(r) if r.passed() => {
-                let _ = writeln!(x, " time=\"{:.3}\"/>", r.wall_time_s);
-            }
+        let mut case = match results.get(&p.id) {
             Some(r) => {
-                let _ = writeln!(
-                    x,
-                    " time=\"{:.3}\"><failure message=\"{}\">{}</failure></testcase>",
-                    r.wall_time_s,
-                    xml(&r.verdict),
-                    xml(&r.reason)
+                let mut c = TestCase::new(
+                    p.id.as_str(),
+                    report::status(!r.passed(), &r.verdict, &r.reason),
                 );
+                c.set_time(Duration::from_secs_f64(r.wall_time_s.max(0.0)));
+                c
             }
             None => {
-                let _ = writeln!(
-                    x,
-                    "><skipped message=\"not run (interrupted or another shard)\"/></testcase>"
-                );
+                let mut s = TestCaseStatus::skipped();
+                s.set_message("not run (interrupted or another shard)");
+                TestCase::new(p.id.as_str(), s)
             }
-        }
+        };
+        case.set_classname(plan.campaign.as_str());
+        suite.add_test_case(case);
     }
-    x.push_str("</testsuite>\n</testsuites>\n");
-    x
+    report::junit_text(suite)
 }
 
 /// Pass counts per label of axis `ai`.
@@ -495,11 +487,7 @@ fn markdown(
         m,
         "**Verdict: {}** — {} of {} runs done: {} pass, {} fail, {} controller fault, {} error; \
          pass rate {:.1} %; {} safe-state trips.\n",
-        match s.verdict {
-            CampaignVerdict::Pass => "PASS",
-            CampaignVerdict::Fail => "FAIL",
-            CampaignVerdict::Incomplete => "INCOMPLETE",
-        },
+        s.verdict,
         s.runs_done,
         s.runs_planned,
         s.passed,

@@ -250,11 +250,7 @@ fn report_summary(plan: &Plan, s: &Summary, dir: &std::path::Path) {
     println!(
         "campaign {}  verdict {}  {} of {} runs: {} pass, {} fail, {} controller fault, {} error; pass rate {:.1} %",
         plan.campaign,
-        match s.verdict {
-            CampaignVerdict::Pass => "PASS",
-            CampaignVerdict::Fail => "FAIL",
-            CampaignVerdict::Incomplete => "INCOMPLETE",
-        },
+        s.verdict,
         s.runs_done,
         s.runs_planned,
         s.passed,

@@ -6,9 +6,11 @@
 //! controller broke, plus one for the run itself (a controller fault or an abort fails it).
 
 use std::path::Path;
+use std::time::Duration;
 
 use hil_engine::record::RecordError;
 use hil_engine::report::{Outcome, Report, Verdict};
+use quick_junit::{NonSuccessKind, TestCase, TestCaseStatus, TestSuite};
 
 use crate::plot::PlotError;
 
@@ -51,48 +53,50 @@ fn write_file(path: &Path, text: &str) -> Result<(), RecordError> {
     })
 }
 
-fn xml_escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
+/// The JUnit XML text: one test suite for the run, one test case for the run itself (a
+/// controller fault or an abort fails it) and one per criterion.
+pub fn junit(report: &Report) -> String {
+    let run_ok = matches!(report.verdict, Verdict::Pass | Verdict::Fail);
+    let mut suite = TestSuite::new(report.scenario.as_str());
+    suite.set_time(Duration::from_secs_f64(report.wall_time_s.max(0.0)));
+    let mut run = TestCase::new(
+        "run",
+        status(!run_ok, report.verdict.as_str(), &report.reason),
+    );
+    run.set_classname(report.scenario.as_str());
+    suite.add_test_case(run);
+    for c in &report.criteria {
+        let v = c.value.map_or("none".to_string(), |v| format!("{v:.4}"));
+        let mut case = TestCase::new(
+            c.name.as_str(),
+            status(
+                !c.passed,
+                &format!("{v} > {}", c.limit),
+                &format!("value {v}, limit {}", c.limit),
+            ),
+        );
+        case.set_classname(report.scenario.as_str());
+        suite.add_test_case(case);
+    }
+    junit_text(suite)
 }
 
-/// The JUnit XML text: one test case for the run, one per criterion.
-pub fn junit(report: &Report) -> String {
-    let suite = xml_escape(&report.scenario);
-    let run_ok = matches!(report.verdict, Verdict::Pass | Verdict::Fail);
-    let failures = report.criteria.iter().filter(|c| !c.passed).count() + usize::from(!run_ok);
-    let mut x = format!(
-        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<testsuites>\n<testsuite name=\"{suite}\" tests=\"{}\" failures=\"{failures}\" time=\"{:.3}\">\n",
-        report.criteria.len() + 1,
-        report.wall_time_s
-    );
-    x.push_str(&format!("  <testcase classname=\"{suite}\" name=\"run\">"));
-    if !run_ok {
-        x.push_str(&format!(
-            "<failure message=\"{}\">{}</failure>",
-            report.verdict.as_str(),
-            xml_escape(&report.reason)
-        ));
+/// A test case's status: a failure with `message` and `description`, or a success.
+pub(crate) fn status(failed: bool, message: &str, description: &str) -> TestCaseStatus {
+    if !failed {
+        return TestCaseStatus::success();
     }
-    x.push_str("</testcase>\n");
-    for c in &report.criteria {
-        x.push_str(&format!(
-            "  <testcase classname=\"{suite}\" name=\"{}\">",
-            xml_escape(&c.name)
-        ));
-        if !c.passed {
-            let v = c.value.map_or("none".to_string(), |v| format!("{v:.4}"));
-            x.push_str(&format!(
-                "<failure message=\"{v} &gt; {}\">value {v}, limit {}</failure>",
-                c.limit, c.limit
-            ));
-        }
-        x.push_str("</testcase>\n");
-    }
-    x.push_str("</testsuite>\n</testsuites>\n");
-    x
+    let mut s = TestCaseStatus::non_success(NonSuccessKind::Failure);
+    s.set_message(message).set_description(description);
+    s
+}
+
+/// One suite as a JUnit file's text.
+pub(crate) fn junit_text(suite: TestSuite) -> String {
+    let mut r = quick_junit::Report::new("hil");
+    r.add_test_suite(suite);
+    // Serialising to a String cannot fail on I/O; the data model is always valid XML.
+    r.to_string().unwrap_or_default()
 }
 
 /// The terminal summary.

@@ -290,8 +290,15 @@ fn a_safe_state_trip_fails_its_criterion_and_shows_in_report_md() {
         (Some("can.no_safe_state_trip"), Some(1.0), Some(false))
     );
     let junit = read(&out.join("junit.xml"));
+    let doc = roxmltree::Document::parse(&junit).unwrap();
+    let case = doc
+        .descendants()
+        .find(|n| {
+            n.has_tag_name("testcase") && n.attribute("name") == Some("can.no_safe_state_trip")
+        })
+        .unwrap_or_else(|| panic!("no test case for the criterion: {junit}"));
     assert!(
-        junit.contains("name=\"can.no_safe_state_trip\"><failure"),
+        case.children().any(|n| n.has_tag_name("failure")),
         "{junit}"
     );
     let md = read(&out.join("report.md"));
