@@ -160,6 +160,42 @@ fn campaign_whole_equals_three_shards_merged() {
     assert!(merged.join("runs/kp400-bias-d001/report.json").is_file());
 }
 
+/// Regression (issue 25, defect 4): two signals a few ms apart made `hil campaign` exit 1
+/// at once with no campaign files. Now: exit 130, the results written and marked
+/// `incomplete`, the interrupted run's controller group gone.
+#[test]
+fn two_signals_to_a_campaign_still_write_its_files_and_exit_130() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = small_campaign(tmp.path(), 60.0);
+    let out = tmp.path().join("out");
+    let mut p = Running::spawn(&["campaign", s(&file), "-j", "1", "--out", s(&out)]);
+    p.wait_stderr("hil: campaign: [1/8]", Duration::from_secs(120));
+    std::thread::sleep(Duration::from_millis(300));
+    p.signal(libc::SIGINT);
+    std::thread::sleep(Duration::from_millis(5));
+    p.signal(libc::SIGTERM);
+    let d = p.finish(Duration::from_secs(60));
+    assert_eq!(d.code, Some(130), "{}", d.stderr);
+    let json: serde_json::Value = serde_json::from_str(&read(&out.join("campaign.json"))).unwrap();
+    assert_eq!(json["verdict"], "incomplete");
+    for f in ["campaign.csv", "summary.md", "junit.xml"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    for d in std::fs::read_dir(out.join("runs")).unwrap() {
+        let d = d.unwrap().path();
+        if !d.join("report.json").is_file() {
+            continue;
+        }
+        let pid = common::report(&d)["controller_pid"].as_i64().unwrap();
+        // SAFETY: kill(2) with signal 0 only probes whether the process group exists.
+        assert_ne!(
+            unsafe { libc::kill(-(pid as libc::pid_t), 0) },
+            0,
+            "controller group {pid} still alive"
+        );
+    }
+}
+
 #[test]
 fn interrupted_campaign_resumes_without_redoing_finished_runs() {
     let tmp = tempfile::tempdir().unwrap();

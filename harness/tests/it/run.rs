@@ -298,6 +298,69 @@ fn sigint_mid_run_aborts_flushes_and_leaves_no_orphan() {
     );
 }
 
+/// Regression (issue 25, defect 4): two signals a few ms apart made `hil` exit 1 at once,
+/// with no report and the controller (and a wrapper's children) still running. Now the
+/// second signal changes nothing: exit 130, the report marked aborted, the controller's
+/// whole process group reaped.
+#[test]
+fn two_signals_a_few_ms_apart_still_abort_with_130_a_report_and_the_group_reaped() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = write_scenario(
+        tmp.path(),
+        "long",
+        "duration = 600.0",
+        "",
+        "[reference.bucket]\nkind = \"sine\"\noffset = 0.2\namplitude = 0.1\nfreq_hz = 0.5\n",
+    );
+    // A wrapper that starts the controller as its child, as a shell script or a Python
+    // launcher would, and says which pid the child got.
+    let child_pid = tmp.path().join("child.pid");
+    let wrapper = tmp.path().join("wrapper.sh");
+    std::fs::write(
+        &wrapper,
+        format!(
+            "#!/bin/sh\n{} --bus \"$1\" &\necho $! > {}\nwait\n",
+            crate::common::p_controller().display(),
+            child_pid.display()
+        ),
+    )
+    .unwrap();
+    std::fs::set_permissions(
+        &wrapper,
+        std::os::unix::fs::PermissionsExt::from_mode(0o755),
+    )
+    .unwrap();
+    let out = tmp.path().join("run");
+    let ctrl = format!("{} {{bus}}", wrapper.display());
+    let mut p = Running::spawn(&run_args(&sc, &out, Some(&ctrl), &[]));
+    p.wait_stderr("running long", Duration::from_secs(60));
+    std::thread::sleep(Duration::from_millis(500));
+    p.signal(libc::SIGINT);
+    std::thread::sleep(Duration::from_millis(5));
+    p.signal(libc::SIGINT);
+    let d = p.finish(Duration::from_secs(30));
+    assert_eq!(d.code, Some(130), "{}", d.stderr);
+    let r = report(&out);
+    assert_eq!(r["verdict"], "aborted");
+    assert!(out.join("junit.xml").is_file());
+    let child: libc::pid_t = read(&child_pid).trim().parse().unwrap();
+    let wrapper_pid = r["controller_pid"].as_i64().unwrap() as libc::pid_t;
+    for pid in [wrapper_pid, child] {
+        // A zombie is dead (the orphaned child waits for init to reap it).
+        let state = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+        let zombie = state
+            .rsplit(')')
+            .next()
+            .is_some_and(|s| s.trim_start().starts_with('Z'));
+        // SAFETY: kill with signal 0 only checks for existence.
+        let alive = unsafe { libc::kill(pid, 0) } == 0 && !zombie;
+        assert!(
+            !alive,
+            "process {pid} of the controller's group outlived hil"
+        );
+    }
+}
+
 /// The README's main command: the shipped scenario with the reference controller it names
 /// (`bench-controller`, found beside `hil`), nothing overridden.
 #[test]
