@@ -183,7 +183,38 @@ pub enum DbcError {
         signal: String,
     },
 
-    /// The codec does not handle this message (multiplexed signals).
+    /// Multiplexed signals of different multiplexor values in one payload, or one that
+    /// disagrees with the multiplexor value given.
+    #[error(
+        "message {message}: signal {signal} is sent when {multiplexor} = {expected}, but the payload has {multiplexor} = {actual}"
+    )]
+    MultiplexMismatch {
+        /// Message name.
+        message: String,
+        /// The multiplexed signal.
+        signal: String,
+        /// The multiplexor signal.
+        multiplexor: String,
+        /// The multiplexor value the signal belongs to.
+        expected: u64,
+        /// The value the payload has (or the other values asked for).
+        actual: u64,
+    },
+
+    /// A multiplexed signal read from a payload whose multiplexor selects other signals.
+    #[error("message {message}: signal {signal} is not in this payload ({multiplexor} = {actual})")]
+    NotInPayload {
+        /// Message name.
+        message: String,
+        /// The multiplexed signal.
+        signal: String,
+        /// The multiplexor signal.
+        multiplexor: String,
+        /// The payload's multiplexor value.
+        actual: u64,
+    },
+
+    /// The codec does not handle this message (extended multiplexing).
     #[error("message {message}: {what} is not supported by this codec")]
     Unsupported {
         /// Message name.

@@ -136,18 +136,25 @@ impl MessageDef {
             })
     }
 
-    fn check_supported(&self) -> Result<(), DbcError> {
-        if self
-            .signals
+    /// The multiplexor signal's index, if the message is multiplexed.
+    fn multiplexor(&self) -> Option<usize> {
+        self.signals
             .iter()
-            .any(|s| matches!(s.multiplexing, Multiplexing::Multiplexed(_)))
-        {
-            return Err(DbcError::Unsupported {
-                message: self.name.clone(),
-                what: "a multiplexed message".to_string(),
-            });
-        }
-        Ok(())
+            .position(|s| s.multiplexing == Multiplexing::Multiplexor)
+    }
+
+    /// The multiplexor value a payload carries (its raw integer), if multiplexed.
+    pub fn multiplexor_value(&self, payload: &[u8]) -> Result<Option<u64>, DbcError> {
+        let Some(m) = self.multiplexor() else {
+            return Ok(None);
+        };
+        self.check_len(payload.len())?;
+        let signal = &self.signals[m];
+        let bits = signal
+            .extract_bits(payload)
+            .ok_or_else(|| self.length_error(payload.len()))?;
+        // A multiplexor is an unsigned integer in practice; a negative raw is no value.
+        Ok(u64::try_from(signal.bits_to_raw(bits)).ok())
     }
 
     /// Encodes physical values into a payload of [`size`](Self::size) bytes.
@@ -156,11 +163,16 @@ impl MessageDef {
     /// range, if narrower) are clamped to the limit and reported in
     /// [`Encoded::clamped`]; they are never wrapped. NaN, an unknown signal name or a
     /// name given twice is an error.
+    ///
+    /// Multiplexed messages: the multiplexed signals named must all belong to one
+    /// multiplexor value; the multiplexor is set to it when not named (and must agree
+    /// when it is).
     pub fn encode(&self, values: &[(&str, f64)]) -> Result<Encoded, DbcError> {
-        self.check_supported()?;
         let mut payload = vec![0u8; self.size];
         let mut clamped = Vec::new();
         let mut seen = vec![false; self.signals.len()];
+        // (signal, value) of the first multiplexed signal named, to check the others.
+        let mut mux: Option<(&str, u64)> = None;
         for &(name, value) in values {
             let index = self.signal_index(name)?;
             if std::mem::replace(&mut seen[index], true) {
@@ -169,15 +181,49 @@ impl MessageDef {
                     signal: name.to_string(),
                 });
             }
+            if let Multiplexing::Multiplexed(v) = self.signals[index].multiplexing {
+                match mux {
+                    Some((first, m)) if m != v => {
+                        return Err(self.mux_mismatch(first, m, v));
+                    }
+                    _ => mux = Some((name, v)),
+                }
+            }
             if let Some(c) = self.encode_signal(index, value, &mut payload)? {
                 clamped.push(c);
+            }
+        }
+        if let (Some((signal, v)), Some(m)) = (mux, self.multiplexor()) {
+            if seen[m] {
+                let given = self.multiplexor_value(&payload)?.unwrap_or(u64::MAX);
+                if given != v {
+                    return Err(self.mux_mismatch(signal, v, given));
+                }
+            } else {
+                let bits = self.signals[m].raw_to_bits(i128::from(v));
+                self.signals[m]
+                    .insert_bits(&mut payload, bits)
+                    .ok_or_else(|| self.length_error(payload.len()))?;
             }
         }
         Ok(Encoded { payload, clamped })
     }
 
+    fn mux_mismatch(&self, signal: &str, expected: u64, actual: u64) -> DbcError {
+        DbcError::MultiplexMismatch {
+            message: self.name.clone(),
+            signal: signal.to_string(),
+            multiplexor: self
+                .multiplexor()
+                .map_or(String::new(), |m| self.signals[m].name.clone()),
+            expected,
+            actual,
+        }
+    }
+
     /// Encodes one signal, by index, into an existing payload; returns the clamp
-    /// report if the value had to be clamped.
+    /// report if the value had to be clamped. (A multiplexed signal's multiplexor is the
+    /// caller's to set: see [`encode`](Self::encode).)
     pub fn encode_signal(
         &self,
         index: usize,
@@ -193,14 +239,20 @@ impl MessageDef {
         Ok(clamped)
     }
 
-    /// Decodes every signal of a payload. The payload must be exactly
-    /// [`size`](Self::size) bytes. Out-of-range values are decoded and flagged
+    /// Decodes every signal of a payload present in it: the plain signals, the
+    /// multiplexor, and the multiplexed signals its value selects. The payload must be
+    /// exactly [`size`](Self::size) bytes. Out-of-range values are decoded and flagged
     /// ([`SignalValue::in_range`]), not rejected: a log decoder wants to see them.
     pub fn decode(&self, payload: &[u8]) -> Result<Decoded, DbcError> {
-        self.check_supported()?;
         self.check_len(payload.len())?;
+        let mux = self.multiplexor_value(payload)?;
         let mut signals = Vec::with_capacity(self.signals.len());
         for signal in &self.signals {
+            if let Multiplexing::Multiplexed(v) = signal.multiplexing
+                && mux != Some(v)
+            {
+                continue;
+            }
             let bits = signal
                 .extract_bits(payload)
                 .ok_or_else(|| self.length_error(payload.len()))?;
@@ -222,10 +274,24 @@ impl MessageDef {
         })
     }
 
-    /// Decodes one signal, by index, from a payload of the right length.
+    /// Decodes one signal, by index, from a payload of the right length; a multiplexed
+    /// signal the payload's multiplexor does not select is [`DbcError::NotInPayload`].
     pub fn decode_signal(&self, index: usize, payload: &[u8]) -> Result<f64, DbcError> {
         let signal = self.signal_at(index)?;
         self.check_len(payload.len())?;
+        if let Multiplexing::Multiplexed(v) = signal.multiplexing {
+            let mux = self.multiplexor_value(payload)?;
+            if mux != Some(v) {
+                return Err(DbcError::NotInPayload {
+                    message: self.name.clone(),
+                    signal: signal.name.clone(),
+                    multiplexor: self
+                        .multiplexor()
+                        .map_or(String::new(), |m| self.signals[m].name.clone()),
+                    actual: mux.unwrap_or(u64::MAX),
+                });
+            }
+        }
         let bits = signal
             .extract_bits(payload)
             .ok_or_else(|| self.length_error(payload.len()))?;

@@ -21,8 +21,9 @@
 //!   hold) to the limit and reporting it, never wrapping: a wrapped rod position of
 //!   -1 µm read as 1.048575 m is how rigs get damaged. [`MessageDef::decode`] reads
 //!   every signal back and flags values outside the range. Both byte orders, signed
-//!   and unsigned integers and IEEE float signals are handled; multiplexed messages
-//!   are reported as unsupported rather than decoded wrongly.
+//!   and unsigned integers and IEEE float signals are handled, and simply multiplexed
+//!   messages (one multiplexor `M`, signals `mN`): decoding gives the signals the
+//!   payload's multiplexor selects, encoding sets the multiplexor from the signals given.
 //!
 //! ```
 //! use bench_can::dbc::Dbc;

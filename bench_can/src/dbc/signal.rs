@@ -34,8 +34,8 @@ pub enum ValueKind {
     Float64,
 }
 
-/// Multiplexing role of a signal. The codec encodes and decodes only plain signals and
-/// multiplexors; a message with multiplexed signals is reported as unsupported.
+/// Multiplexing role of a signal (simple multiplexing: one multiplexor per message; a
+/// multiplexed signal is in the payload when the multiplexor has its value).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Multiplexing {
     /// Always present.
@@ -292,6 +292,11 @@ impl SignalDef {
         } else {
             i128::from(masked)
         }
+    }
+
+    /// The bit pattern of a raw integer (two's complement for signed signals).
+    pub fn raw_to_bits(&self, raw: i128) -> u64 {
+        raw_to_bits(raw, self.size)
     }
 
     /// The bit pattern of a physical value, clamping (never wrapping) values outside

@@ -552,3 +552,89 @@ fn windows_1252_files_load() {
         .to_string();
     assert_eq!(c, "Temperatur in \u{b0}C");
 }
+
+/// A multiplexed message: `Page` (the multiplexor) selects which of the `mN` signals
+/// the payload carries; `Always` is in every payload. Motorola and Intel, signed.
+const MUX_DBC: &str = "VERSION \"\"\n\nBU_: Ecu\n\n\
+BO_ 2566869221 Status: 8 Ecu\n \
+SG_ Page M : 0|4@1+ (1,0) [0|15] \"\" Ecu\n \
+SG_ Always : 4|4@1+ (1,0) [0|15] \"\" Ecu\n \
+SG_ Temp m0 : 8|16@1- (0.1,-40) [-200|200] \"degC\" Ecu\n \
+SG_ Volt m0 : 24|16@1+ (0.001,0) [0|60] \"V\" Ecu\n \
+SG_ Press m1 : 15|16@0+ (0.01,0) [0|400] \"bar\" Ecu\n \
+SG_ Count m1 : 32|32@1+ (1,0) [0|4294967295] \"\" Ecu\n";
+
+#[test]
+fn multiplexed_messages_encode_and_decode_the_signals_their_multiplexor_selects() {
+    let dbc = Dbc::parse(MUX_DBC, "mux.dbc").expect("mux DBC loads");
+    let m = dbc.message("Status").unwrap();
+    // The multiplexor is set from the signals given.
+    let enc = m
+        .encode(&[("Always", 5.0), ("Press", 123.45), ("Count", 7.0)])
+        .unwrap();
+    assert_eq!(m.multiplexor_value(&enc.payload).unwrap(), Some(1));
+    let dec = m.decode(&enc.payload).unwrap();
+    let names: Vec<&str> = dec.signals.iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(names, ["Page", "Always", "Press", "Count"]);
+    assert!((dec.get("Press").unwrap() - 123.45).abs() < 0.005);
+    // A signal of another page is not in this payload.
+    let temp = m.signal_index("Temp").unwrap();
+    assert!(matches!(
+        m.decode_signal(temp, &enc.payload),
+        Err(DbcError::NotInPayload { .. })
+    ));
+    // Signals of two pages in one payload, or a page that disagrees, are refused.
+    let err = m.encode(&[("Temp", 20.0), ("Press", 1.0)]).unwrap_err();
+    assert!(matches!(err, DbcError::MultiplexMismatch { .. }), "{err}");
+    assert_eq!(
+        err.to_string(),
+        "message Status: signal Temp is sent when Page = 0, but the payload has Page = 1"
+    );
+    let err = m.encode(&[("Page", 1.0), ("Temp", 20.0)]).unwrap_err();
+    assert!(matches!(err, DbcError::MultiplexMismatch { .. }), "{err}");
+}
+
+#[test]
+fn multiplexed_payloads_decode_the_same_in_cantools() {
+    let dbc = Dbc::parse(MUX_DBC, "mux.dbc").unwrap();
+    let m = dbc.message("Status").unwrap();
+    let dir = std::env::temp_dir().join(format!("bench_can_mux_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let dbc_path = dir.join("mux.dbc");
+    std::fs::write(&dbc_path, MUX_DBC).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut frames = Vec::new();
+    for page in [0u64, 1] {
+        for _ in 0..10 {
+            let values: Vec<(String, f64)> = m
+                .signals()
+                .iter()
+                .filter(|s| match s.multiplexing() {
+                    bench_can::dbc::Multiplexing::Multiplexed(v) => v == page,
+                    bench_can::dbc::Multiplexing::Multiplexor => false,
+                    bench_can::dbc::Multiplexing::Plain => true,
+                })
+                .map(|s| (s.name().to_string(), random_in(&mut rng, s)))
+                .collect();
+            let refs: Vec<(&str, f64)> = values.iter().map(|(n, v)| (n.as_str(), *v)).collect();
+            let payload = m.encode(&refs).unwrap().payload;
+            frames.push(CanAnyFrame::Normal(
+                CanDataFrame::new(m.id(), &payload).unwrap(),
+            ));
+        }
+    }
+    let log: String = frames
+        .iter()
+        .enumerate()
+        .map(|(i, f)| candump_line(1_700_000_000_000_000 + 2000 * i as u64, "vcan0", f) + "\n")
+        .collect();
+    let log_path = dir.join("mux.log");
+    std::fs::write(&log_path, log).unwrap();
+    let out = run_cantools_check(&dbc_path, &log_path);
+    let _ = std::fs::remove_dir_all(&dir);
+    let decoded = out["frames"].as_array().expect("frames");
+    assert_eq!(decoded.len(), frames.len());
+    for (frame, py) in frames.iter().zip(decoded) {
+        compare_with_cantools(m, frame.data(), py);
+    }
+}
