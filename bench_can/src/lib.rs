@@ -12,8 +12,6 @@
 //! * [`virtual_bus`] — a real multi-process, user-space bus for kernels without CAN
 //!   (containers, WSL, CI machines), with a wire model (bit stuffing, arbitration,
 //!   bus load) and virtual time for reproducible lockstep runs.
-//! * [`dbc`] and [`protocol`] — the bench protocol, defined by `fixtures/bench.dbc`
-//!   and encoded/decoded through the parsed DBC, with alive counters and CRC-8.
 //! * [`log`] — candump logs (`(sec.usec) iface id#data`), read and written, so runs open
 //!   in canplayer, python-can and cantools.
 //! * [`socketcand`] — a socketcand (raw mode) server on any bus, for python-can clients.
@@ -21,7 +19,8 @@
 //!   corrupt, freeze, silence, flood, bus-off), scheduled by time window, seeded.
 //!
 //! Frames are the `socketcan` crate's types, re-exported here so that users need not
-//! depend on it directly.
+//! depend on it directly. What the frames mean (DBC files, the bench protocol) is crate
+//! `can_matrix`'s.
 //!
 //! ```no_run
 //! use bench_can::{open, CanBus, CanAnyFrame, CanDataFrame, EmbeddedFrame, StandardId};
@@ -48,9 +47,6 @@ pub mod socketcand;
 mod sys;
 pub mod virtual_bus;
 pub mod wire_model;
-
-pub mod dbc;
-pub mod protocol;
 
 pub use bus::{BusState, CanBus, Received, Timestamp};
 pub use error::{BusError, OpenError};

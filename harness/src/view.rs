@@ -15,8 +15,8 @@ use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 
 use bench_can::frame::id_word;
-use bench_can::protocol::{MessageKind, Protocol};
 use bench_can::{CanAnyFrame, Received};
+use can_matrix::protocol::{MessageKind, Protocol};
 use hil_rerun::{
     Backpressure, BenchRig, CylinderMount, Event, FrameBits, Ground, Layout, Level, LiveRecorder,
     LiveReport, RobotScene, RunEnd, Scene, SinkSpec,

@@ -25,12 +25,12 @@
 use std::process::ExitCode;
 
 use bench_can::frame::{self, CanAnyFrame};
-use bench_can::protocol::crc8;
-use bench_can::protocol::{
+use bench_can::{CanBus, open};
+use can_matrix::protocol::crc8;
+use can_matrix::protocol::{
     BenchMessage, CtrlState, Cylinder, Encoder, HeartbeatMsg, PlantMode, Protocol,
     ReferenceAssembler, ValveCmdMsg,
 };
-use bench_can::{CanBus, open};
 
 /// The four bad frames of `--garbage`, built from a valid `Valve_Cmd` of `genc`.
 fn garbage(genc: &mut Encoder) -> Result<Vec<CanAnyFrame>, Box<dyn std::error::Error>> {

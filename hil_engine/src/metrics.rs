@@ -39,8 +39,8 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use bench_can::protocol::Protocol;
 use bench_can::{ExtendedId, Id, Received, StandardId};
+use can_matrix::protocol::Protocol;
 
 use crate::types::{CylinderRow, StepSpan};
 

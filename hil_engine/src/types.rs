@@ -6,7 +6,7 @@
 //! report carries them and the runner makes them; kept in any one of those modules they
 //! made the others import it back (record -> report -> runner -> metrics -> record).
 
-use bench_can::protocol::EStopMsg;
+use can_matrix::protocol::EStopMsg;
 use serde::{Deserialize, Serialize};
 
 /// Bad frames from the controller, by kind.

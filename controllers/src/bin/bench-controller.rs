@@ -30,7 +30,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow};
 use bench_can::CanBus;
-use bench_can::protocol::{
+use can_matrix::protocol::{
     AliveMonitor, BenchMessage, CtrlState, Cylinder, DecodedFrame, Encoder, HeartbeatMsg,
     PlantMode, Protocol, ReferenceAssembler, ValveCmdMsg,
 };
@@ -310,7 +310,7 @@ fn run(args: &Args, stop: &AtomicBool) -> Result<()> {
             Err(e) => {
                 // Frames of other nodes we do not know are none of our business; bad
                 // frames of the bench protocol are.
-                if !matches!(e, bench_can::protocol::ProtocolError::UnknownId { .. }) {
+                if !matches!(e, can_matrix::protocol::ProtocolError::UnknownId { .. }) {
                     lp.bad_this_tick = true;
                     corrupt_reported += 1;
                     if corrupt_reported <= 10 {

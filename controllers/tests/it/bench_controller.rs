@@ -8,11 +8,11 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use bench_can::CanBus;
-use bench_can::protocol::{
+use bench_can::virtual_bus::{Host, HostConfig, fresh_name};
+use can_matrix::protocol::{
     BenchMessage, CtrlState, Cylinder, Encoder, MotionMsg, PressureMsg, Protocol, ReferenceMsg,
     SyncMsg, ValveCmdMsg,
 };
-use bench_can::virtual_bus::{Host, HostConfig, fresh_name};
 
 struct Bench {
     host: Host,

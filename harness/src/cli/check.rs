@@ -45,7 +45,7 @@ pub fn run(a: Args) -> CliResult {
             Ok(())
         }
         "dbc" => {
-            let proto = bench_can::protocol::Protocol::from_file(&a.file).input()?;
+            let proto = can_matrix::protocol::Protocol::from_file(&a.file).input()?;
             println!(
                 "{}: DBC is valid: {} bench messages bound",
                 a.file.display(),

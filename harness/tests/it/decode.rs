@@ -1,9 +1,9 @@
 //! `hil bus decode`: logs of bench frames decoded through the DBC.
 
-use bench_can::dbc::Dbc;
 use bench_can::log::LogWriter;
-use bench_can::protocol::{BENCH_DBC, BENCH_DBC_NAME};
 use bench_can::{Timestamp, frame};
+use can_matrix::dbc::Dbc;
+use can_matrix::protocol::{BENCH_DBC, BENCH_DBC_NAME};
 
 use crate::common::run;
 

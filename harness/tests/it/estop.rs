@@ -8,10 +8,10 @@ use std::path::Path;
 use std::time::Duration;
 
 use bench_can::log::{LogReader, format_frame};
-use bench_can::protocol::{
+use bench_can::virtual_bus::fresh_name;
+use can_matrix::protocol::{
     BenchMessage, EStopMsg, EStopReason, EStopSource, Encoder, PlantMode, Protocol,
 };
-use bench_can::virtual_bus::fresh_name;
 
 use crate::common::{self, Running, p_controller_cmd, read, report, run_args, write_scenario};
 

@@ -7,7 +7,7 @@
 //! figure is computed, so that a report never describes more than the logs show.
 
 use bench_can::CanBus;
-use bench_can::protocol::{BenchMessage, MessageKind, PlantMode, PlantStatusMsg};
+use can_matrix::protocol::{BenchMessage, MessageKind, PlantMode, PlantStatusMsg};
 
 use super::tick::send;
 use super::{End, FINISH_WAIT, Run, RunBus, RunError, STOP_GRACE};

@@ -13,7 +13,7 @@ use std::collections::BTreeMap;
 use bench_can::CanBus;
 use bench_can::Received;
 use bench_can::faults::FaultyBus;
-use bench_can::protocol::{
+use can_matrix::protocol::{
     AliveMonitor, BenchMessage, DecodedFrame, EStopMsg, EStopSource, MessageKind, Protocol,
     ProtocolError, ValveCmdMsg,
 };

@@ -113,10 +113,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use bench_can::faults::FaultyBus;
-use bench_can::protocol::{BusProfile, Encoder, Protocol, ProtocolError, ValveCmdMsg};
 use bench_can::virtual_bus::{Host, HostConfig, fresh_name};
 use bench_can::wire_model::WireConfig;
 use bench_can::{BusError, BusSpec, OpenError};
+use can_matrix::protocol::{BusProfile, Encoder, Protocol, ProtocolError, ValveCmdMsg};
 use plant_models::{FaultError, StepError};
 
 use crate::metrics::{PeriodRecorder, TrackingRecorder};

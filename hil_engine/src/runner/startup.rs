@@ -15,7 +15,7 @@
 use std::time::{Duration, Instant};
 
 use bench_can::faults::FaultyBus;
-use bench_can::protocol::{
+use can_matrix::protocol::{
     BenchMessage, BusProfile, Cylinder, Encoder, HeartbeatMsg, Protocol, ValveCmdMsg,
 };
 

@@ -12,11 +12,11 @@ use std::time::Instant;
 
 use bench_can::faults::FaultyBus;
 use bench_can::frame::CanAnyFrame;
-use bench_can::protocol::{
+use bench_can::{BusError, CanBus, Received};
+use can_matrix::protocol::{
     BenchMessage, BusProfile, Cylinder, MotionMsg, PlantFaults, PlantMode, PlantStatusMsg,
     PressureMsg, ReferenceMsg, SyncMsg, ValveCmdMsg,
 };
-use bench_can::{BusError, CanBus, Received};
 
 use super::inbound::Counters;
 use super::{End, Run, RunBus, RunError, SAFE_STATE_HOLD_S, plant_faults};

@@ -33,7 +33,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use bench_can::protocol::Cylinder;
+use can_matrix::protocol::Cylinder;
 use plant_models::config::{FieldError, Validator};
 use plant_models::{ConfigError, ParamDoc, Plant, Registry, RegistryError};
 

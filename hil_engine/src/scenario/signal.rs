@@ -22,7 +22,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 
-use bench_can::protocol::ReferenceMsg;
+use can_matrix::protocol::ReferenceMsg;
 use plant_models::config::Validator;
 
 use crate::types::StepSpan;

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use bench_can::log::format_frame;
-use bench_can::protocol::{BenchMessage, EStopMsg, EStopReason, EStopSource, Encoder, Protocol};
+use can_matrix::protocol::{BenchMessage, EStopMsg, EStopReason, EStopSource, Encoder, Protocol};
 
 /// The workspace root.
 pub fn workspace() -> PathBuf {

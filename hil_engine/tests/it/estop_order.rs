@@ -8,10 +8,10 @@ use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use bench_can::log::{LogReader, parse_frame};
-use bench_can::protocol::{BenchMessage, PlantMode, Protocol};
 use bench_can::virtual_bus::{BrokerThread, Client, HostConfig, Stats, fresh_name};
 use bench_can::wire_model::WireConfig;
 use bench_can::{BusError, BusState, CanAnyFrame, CanBus, CanFilter, Received, Timestamp};
+use can_matrix::protocol::{BenchMessage, PlantMode, Protocol};
 use hil_engine::realtime::RealtimeOptions;
 use hil_engine::report::Verdict;
 use hil_engine::runner::{Joined, RunBus, RunOptions, run_on};

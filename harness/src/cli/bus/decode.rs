@@ -5,10 +5,10 @@ use std::io::{self, BufWriter, Write};
 use std::path::PathBuf;
 
 use anyhow::Context;
-use bench_can::dbc::{Dbc, MessageDef, SignalValue, ValueKind};
 use bench_can::log::{FrameText, LogReader, Record};
-use bench_can::protocol::{BENCH_DBC, BENCH_DBC_NAME};
 use bench_can::{CanAnyFrame, EmbeddedFrame, frame};
+use can_matrix::dbc::{Dbc, MessageDef, SignalValue, ValueKind};
+use can_matrix::protocol::{BENCH_DBC, BENCH_DBC_NAME};
 
 use super::super::{Classify, CliResult};
 

@@ -34,7 +34,7 @@ use crate::dbc::{Dbc, MessageDef, id_word};
 /// (Classical frame: 47 + 8n bits, worst-case stuffing ⌊(34 + 8n − 1)/4⌋ more. FD frame:
 /// 29 bits at the nominal rate, 38 + 8n at the data rate with a 21-bit CRC and its
 /// fixed stuff bits, plus dynamic stuffing. The exact, content-dependent figure is the
-/// wire model's, [`crate::wire_model`].)
+/// wire model's, [`bench_can::wire_model`].)
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum BusProfile {
     /// Bucket cylinder only, classical CAN (the paper's bench).

@@ -3,9 +3,9 @@
 use std::time::Duration;
 
 use bench_can::CanBus;
-use bench_can::protocol::{BusProfile, Protocol};
 use bench_can::virtual_bus::{Host, HostConfig, fresh_name};
 use bench_can::wire_model::WireConfig;
+use can_matrix::protocol::{BusProfile, Protocol};
 
 /// One second of a profile's traffic through a virtual-time bus; returns the load the
 /// broker's wire model reports.

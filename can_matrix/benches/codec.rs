@@ -5,7 +5,7 @@
 //! 2 ms control period. Run with:
 //!
 //! ```text
-//! cargo bench -p bench_can --bench codec
+//! cargo bench -p can_matrix --bench codec
 //! ```
 //!
 //! Prints the median and 99th percentile of: encoding one frame of each bench message,
@@ -17,8 +17,8 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-use bench_can::protocol::{BenchMessage, BusProfile, Encoder, MessageKind, Protocol};
 use bench_can::wire_model::frame_bits;
+use can_matrix::protocol::{BenchMessage, BusProfile, Encoder, MessageKind, Protocol};
 
 fn stats(mut samples: Vec<Duration>) -> (Duration, Duration) {
     samples.sort();

@@ -5,14 +5,14 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use bench_can::dbc::{Dbc, SignalDef};
-use bench_can::protocol::{
+use bench_can::{
+    CanAnyFrame, CanDataFrame, CanFdFrame, CanRemoteFrame, EmbeddedFrame, Id, StandardId,
+};
+use can_matrix::dbc::{Dbc, SignalDef};
+use can_matrix::protocol::{
     AliveEvent, AliveMonitor, AliveTracker, BenchMessage, BusProfile, CtrlState, Cylinder,
     EStopReason, EStopSource, Encoder, MessageKind, MotionMsg, PlantMode, Protocol, ProtocolError,
     ReferenceAssembler, ReferenceMsg, ValveCmdMsg, crc8,
-};
-use bench_can::{
-    CanAnyFrame, CanDataFrame, CanFdFrame, CanRemoteFrame, EmbeddedFrame, Id, StandardId,
 };
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -260,7 +260,7 @@ fn typed_values_at_their_dbc_limits_round_trip() {
         panic!()
     };
     assert_eq!(got, v);
-    let s = bench_can::protocol::SyncMsg {
+    let s = can_matrix::protocol::SyncMsg {
         tick: u32::MAX,
         period: 0.002,
     };
@@ -374,7 +374,7 @@ fn alive_counters_reveal_loss_repetition_and_reordering() {
     let mut enc = Encoder::new(pr);
     let frames: Vec<CanAnyFrame> = (0..40)
         .map(|i| {
-            let m = BenchMessage::Sync(bench_can::protocol::SyncMsg {
+            let m = BenchMessage::Sync(can_matrix::protocol::SyncMsg {
                 tick: i,
                 period: 0.002,
             });
@@ -535,7 +535,7 @@ fn decode_errors_say_what_is_wrong() {
 
 #[test]
 fn a_user_dbc_rescales_the_typed_layer_and_bad_bindings_are_refused() {
-    let text = bench_can::protocol::BENCH_DBC;
+    let text = can_matrix::protocol::BENCH_DBC;
     // Another force scale: the typed layer follows the DBC.
     let scaled = text.replace(
         "SG_ Bucket_Force : 48|16@1- (10,0) [-300000|300000]",

@@ -13,7 +13,7 @@ JSON document on stdout:
      "messages": [{name, id, extended, length, is_fd, cycle_time, signals: [...]}],
      "frames": [{index, id, extended, is_fd, brs, name, crc_ok, signals: {name: value}}]}
 
-The Rust test (bench_can/tests/it/protocol.rs) compares this with its own reading of
+The Rust test (can_matrix/tests/it/protocol.rs) compares this with its own reading of
 the DBC and its own decoding of the same frames. Exit status 0 unless the DBC or the
 log cannot be read at all; mismatches are the Rust side's to judge.
 """

@@ -1,8 +1,8 @@
 //! The DBC layer: loading, errors with line numbers, the generic codec (both byte
 //! orders, signed, clamping), checked against hand-computed bytes and against cantools.
 
-use bench_can::dbc::{ByteOrder, Dbc, DbcError, Limit, MessageDef, SignalDef};
 use bench_can::{CanAnyFrame, CanDataFrame, EmbeddedFrame, ExtendedId, Id, StandardId};
+use can_matrix::dbc::{ByteOrder, Dbc, DbcError, Limit, MessageDef, SignalDef};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -610,9 +610,9 @@ fn multiplexed_payloads_decode_the_same_in_cantools() {
                 .signals()
                 .iter()
                 .filter(|s| match s.multiplexing() {
-                    bench_can::dbc::Multiplexing::Multiplexed(v) => v == page,
-                    bench_can::dbc::Multiplexing::Multiplexor => false,
-                    bench_can::dbc::Multiplexing::Plain => true,
+                    can_matrix::dbc::Multiplexing::Multiplexed(v) => v == page,
+                    can_matrix::dbc::Multiplexing::Multiplexor => false,
+                    can_matrix::dbc::Multiplexing::Plain => true,
                 })
                 .map(|s| (s.name().to_string(), random_in(&mut rng, s)))
                 .collect();

@@ -5,11 +5,11 @@
 
 use bench_can::frame;
 use bench_can::log::format_frame;
-use bench_can::protocol::{
+use bench_can::{CanAnyFrame, CanDataFrame, CanFdFrame, CanRemoteFrame, EmbeddedFrame};
+use can_matrix::protocol::{
     AliveMonitor, BENCH_DBC, BenchMessage, BusProfile, Cylinder, Encoder, MessageKind, MotionMsg,
     Protocol, ReferenceAssembler, ReferenceMsg, ValveCmdMsg, crc8,
 };
-use bench_can::{CanAnyFrame, CanDataFrame, CanFdFrame, CanRemoteFrame, EmbeddedFrame};
 
 /// Compares line by line, so that a failure names the first line that moved.
 fn assert_lines(actual: &[String], expected: &str) {
@@ -34,7 +34,7 @@ fn p() -> &'static Protocol {
 fn encoder_frames() -> Vec<(CanAnyFrame, String)> {
     let mut enc = Encoder::new(p());
     let mut out = Vec::new();
-    let mut push = |f: bench_can::protocol::EncodedFrame| {
+    let mut push = |f: can_matrix::protocol::EncodedFrame| {
         let line = format!(
             "{} {} alive {} clamped {:?}",
             f.kind,
@@ -124,7 +124,7 @@ fn with_crc(id: bench_can::Id, mut data: Vec<u8>) -> CanAnyFrame {
 fn error_texts_are_pinned() {
     let pr = p();
     let mut lines = Vec::new();
-    let mut err = |what: &str, e: bench_can::protocol::ProtocolError| {
+    let mut err = |what: &str, e: can_matrix::protocol::ProtocolError| {
         // One entry a line: a DBC syntax error quotes its line under the message.
         lines.extend(format!("{what}: {e}").lines().map(str::to_string));
     };

@@ -26,7 +26,7 @@
 //!   payload's multiplexor selects, encoding sets the multiplexor from the signals given.
 //!
 //! ```
-//! use bench_can::dbc::Dbc;
+//! use can_matrix::dbc::Dbc;
 //! let dbc = Dbc::parse(
 //!     "BO_ 291 Demo: 2 Node\n SG_ Speed : 0|16@1- (0.01,0) [-100|100] \"m/s\" Node\n",
 //!     "demo.dbc",
@@ -35,7 +35,7 @@
 //! let enc = msg.encode(&[("Speed", 250.0)])?; // out of range: clamped to 100
 //! assert_eq!(enc.clamped.len(), 1);
 //! assert!((msg.decode(&enc.payload)?.get("Speed").unwrap() - 100.0).abs() < 1e-9);
-//! # Ok::<(), bench_can::dbc::DbcError>(())
+//! # Ok::<(), can_matrix::dbc::DbcError>(())
 //! ```
 
 mod error;

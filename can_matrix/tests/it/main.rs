@@ -1,0 +1,6 @@
+//! Integration tests of can_matrix: one binary, one module per area, shared helpers.
+
+mod bus_load;
+mod dbc;
+mod protocol;
+mod protocol_pins;
