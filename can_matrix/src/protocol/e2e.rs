@@ -15,8 +15,12 @@
 //!   mode "both"), but with the catalogued CRC-8/SAE-J1850 parameters rather than
 //!   profile 1's zero initial value and XOR, so any CRC tool reproduces it by name.
 //! * **Alive counter**: 4 bits (`<Message>_Alive`), +1 modulo 16 on every
-//!   transmission of that message. [`AliveTracker`] turns the sequence a receiver sees
+//!   transmission of that message. [`AliveTracker`] (the generic
+//!   [`CounterTracker`](crate::e2e::CounterTracker)) turns the sequence a receiver sees
 //!   into events: in sequence, lost frames (how many), repeated, out of order.
+//!
+//! This is the named profile `hil` of [`crate::e2e`], which a binding can give any
+//! message of any matrix.
 
 use socketcan::Id;
 
@@ -24,15 +28,7 @@ use socketcan::Id;
 pub const CRC8: crc::Crc<u8> = crc::Crc::<u8>::new(&crc::CRC_8_SAE_J1850);
 
 /// The data id of a CAN id, the 16 bits the CRC starts with.
-pub fn data_id(id: Id) -> u16 {
-    match id {
-        Id::Standard(s) => s.as_raw(),
-        Id::Extended(e) => {
-            let raw = e.as_raw();
-            ((raw ^ (raw >> 16)) & 0xFFFF) as u16
-        }
-    }
-}
+pub use crate::e2e::can_id_data_id as data_id;
 
 /// The CRC of a payload sent under `id`: over the data id (low, high byte) and every
 /// payload byte except byte 0, where the CRC goes. An empty payload has CRC of the
@@ -50,127 +46,10 @@ pub fn crc8(id: Id, payload: &[u8]) -> u8 {
 /// Modulus of the 4-bit alive counter.
 pub const ALIVE_MODULUS: u8 = 16;
 
-/// What one received alive counter says about the stream.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum AliveEvent {
-    /// The first frame seen (or the first after [`AliveTracker::reset`]).
-    First,
-    /// The next value: nothing lost.
-    InSequence,
-    /// This many frames were lost between the previous one and this one.
-    Lost(u8),
-    /// The same counter as the previous frame: a repetition (or a frozen sender).
-    Repeated,
-    /// A counter behind the previous one: a late or reordered frame. The tracker keeps
-    /// its position (the stale frame does not move it back).
-    OutOfOrder,
-}
-
-impl AliveEvent {
-    /// Whether this event is a fault (lost, repeated, out of order).
-    pub fn is_error(self) -> bool {
-        matches!(
-            self,
-            AliveEvent::Lost(_) | AliveEvent::Repeated | AliveEvent::OutOfOrder
-        )
-    }
-}
-
-/// Counts of everything an [`AliveTracker`] has seen.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct AliveStats {
-    /// Frames observed.
-    pub received: u64,
-    /// Frames inferred lost (sum of the [`AliveEvent::Lost`] counts).
-    pub lost: u64,
-    /// Repeated frames.
-    pub repeated: u64,
-    /// Out-of-order frames.
-    pub out_of_order: u64,
-}
-
-/// Follows the alive counter of one message stream.
-///
-/// With a 4-bit counter a jump forward by `d` (modulo 16) is ambiguous: `d - 1` lost
-/// frames, or a frame `16 - d` behind. The tracker reads a jump of 2..=`max_lost + 1`
-/// as loss and anything further as out of order; the default `max_lost` of 7 splits the
-/// circle about in half. More than 15 frames lost in a row cannot be seen in the
-/// counter at all: that is what the receiver's timeout is for, after which it should
-/// [`reset`](Self::reset) the tracker.
-#[derive(Debug, Clone)]
-pub struct AliveTracker {
-    last: Option<u8>,
-    max_lost: u8,
-    stats: AliveStats,
-}
-
-impl Default for AliveTracker {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-impl AliveTracker {
-    /// A tracker that reads jumps of up to 7 lost frames as loss.
-    pub fn new() -> Self {
-        Self::with_max_lost(7)
-    }
-
-    /// A tracker that reads jumps of up to `max_lost` lost frames (1..=14) as loss.
-    pub fn with_max_lost(max_lost: u8) -> Self {
-        AliveTracker {
-            last: None,
-            max_lost: max_lost.clamp(1, ALIVE_MODULUS - 2),
-            stats: AliveStats::default(),
-        }
-    }
-
-    /// Feeds the next received counter (only its low 4 bits count).
-    pub fn observe(&mut self, counter: u8) -> AliveEvent {
-        let counter = counter % ALIVE_MODULUS;
-        self.stats.received += 1;
-        let Some(last) = self.last else {
-            self.last = Some(counter);
-            return AliveEvent::First;
-        };
-        let delta = (counter + ALIVE_MODULUS - last) % ALIVE_MODULUS;
-        match delta {
-            0 => {
-                self.stats.repeated += 1;
-                AliveEvent::Repeated
-            }
-            1 => {
-                self.last = Some(counter);
-                AliveEvent::InSequence
-            }
-            d if d <= self.max_lost + 1 => {
-                self.last = Some(counter);
-                self.stats.lost += u64::from(d - 1);
-                AliveEvent::Lost(d - 1)
-            }
-            _ => {
-                self.stats.out_of_order += 1;
-                AliveEvent::OutOfOrder
-            }
-        }
-    }
-
-    /// Forgets the last counter (after a timeout); the next frame is
-    /// [`AliveEvent::First`]. The statistics are kept.
-    pub fn reset(&mut self) {
-        self.last = None;
-    }
-
-    /// The last in-order counter seen.
-    pub fn last(&self) -> Option<u8> {
-        self.last
-    }
-
-    /// What has been seen so far.
-    pub fn stats(&self) -> AliveStats {
-        self.stats
-    }
-}
+/// The bench's alive counters are [`CounterTracker`]s of modulus 16.
+pub use crate::e2e::{
+    CounterEvent as AliveEvent, CounterStats as AliveStats, CounterTracker as AliveTracker,
+};
 
 #[cfg(test)]
 mod tests {
@@ -192,24 +71,5 @@ mod tests {
         let mut other = payload;
         other[0] = 0xAA;
         assert_eq!(crc8(a, &payload), crc8(a, &other));
-    }
-
-    #[test]
-    fn alive_tracker_events() {
-        let mut t = AliveTracker::new();
-        assert_eq!(t.observe(14), AliveEvent::First);
-        assert_eq!(t.observe(15), AliveEvent::InSequence);
-        assert_eq!(t.observe(0), AliveEvent::InSequence); // wraps
-        assert_eq!(t.observe(0), AliveEvent::Repeated);
-        assert_eq!(t.observe(3), AliveEvent::Lost(2));
-        assert_eq!(t.observe(2), AliveEvent::OutOfOrder);
-        assert_eq!(t.observe(4), AliveEvent::InSequence);
-        assert_eq!(t.observe(12), AliveEvent::Lost(7));
-        assert_eq!(t.observe(5), AliveEvent::OutOfOrder); // 9 ahead = 7 behind
-        let s = t.stats();
-        assert_eq!(
-            (s.received, s.lost, s.repeated, s.out_of_order),
-            (9, 9, 1, 2)
-        );
     }
 }

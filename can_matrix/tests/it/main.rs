@@ -2,5 +2,6 @@
 
 mod bus_load;
 mod dbc;
+mod e2e;
 mod protocol;
 mod protocol_pins;
