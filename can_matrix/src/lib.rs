@@ -9,12 +9,15 @@
 //! * [`dbc`] — DBC files parsed through `can-dbc`, with line-numbered errors and a codec
 //!   that clamps instead of wrapping (both byte orders, signed, float and multiplexed
 //!   signals, CAN FD);
+//! * [`binding`] — a DBC connected to a plant's ports and the harness's signals, with
+//!   each message's timing and protection;
 //! * [`e2e`] — end-to-end protection per message: counters and catalogued CRCs, the
 //!   project's `hil` scheme, AUTOSAR profiles 1 and 2;
 //! * [`protocol`] — the bench protocol of `fixtures/bench.dbc` as typed messages in SI
 //!   units, with its alive counters and CRC-8 (what `bench-controller` speaks).
 #![warn(missing_docs)]
 
+pub mod binding;
 pub mod dbc;
 pub mod e2e;
 pub mod protocol;

@@ -176,10 +176,10 @@ enum Scheme {
     P1 {
         data_id: u16,
         mode: P1Mode,
-        nibble: Option<SignalDef>,
+        nibble: Option<Box<SignalDef>>,
     },
     P2 {
-        list: [u8; 16],
+        list: Box<[u8; 16]>,
     },
 }
 
@@ -320,7 +320,7 @@ impl Protection {
                     (P1Mode::Nibble, Some(n)) => {
                         let n = signal(n)?;
                         nibble_aligned(&n).map_err(|w| err(w.to_string()))?;
-                        Some(n)
+                        Some(Box::new(n))
                     }
                     (P1Mode::Nibble, None) => {
                         return Err(err(
@@ -362,7 +362,13 @@ impl Protection {
                         data_id_list.len()
                     ))
                 })?;
-                (Some(counter), Some(crc), Scheme::P2 { list })
+                (
+                    Some(counter),
+                    Some(crc),
+                    Scheme::P2 {
+                        list: Box::new(list),
+                    },
+                )
             }
         };
         let covered = match &crc {
@@ -461,7 +467,7 @@ impl Protection {
                 let id: Vec<u8> = match mode {
                     P1Mode::Both => vec![lo, hi],
                     P1Mode::Low => vec![lo],
-                    P1Mode::Alt if counter % 2 == 0 => vec![lo],
+                    P1Mode::Alt if counter.is_multiple_of(2) => vec![lo],
                     P1Mode::Alt => vec![hi],
                     P1Mode::Nibble => vec![lo, 0],
                 };
@@ -478,7 +484,7 @@ impl Protection {
 /// 8 bits filling one byte (Intel or Motorola: the same bits).
 fn byte_aligned(s: &SignalDef) -> Result<(), String> {
     let b = s.bit_positions();
-    if b.len() == 8 && b[0] % 8 == 0 && b.windows(2).all(|w| w[1] == w[0] + 1) {
+    if b.len() == 8 && b[0].is_multiple_of(8) && b.windows(2).all(|w| w[1] == w[0] + 1) {
         Ok(())
     } else {
         Err(format!(
@@ -491,7 +497,7 @@ fn byte_aligned(s: &SignalDef) -> Result<(), String> {
 /// 4 bits filling a nibble.
 fn nibble_aligned(s: &SignalDef) -> Result<(), String> {
     let b = s.bit_positions();
-    if b.len() == 4 && b[0] % 4 == 0 && b.windows(2).all(|w| w[1] == w[0] + 1) {
+    if b.len() == 4 && b[0].is_multiple_of(4) && b.windows(2).all(|w| w[1] == w[0] + 1) {
         Ok(())
     } else {
         Err(format!(

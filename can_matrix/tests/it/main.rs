@@ -1,5 +1,6 @@
 //! Integration tests of can_matrix: one binary, one module per area, shared helpers.
 
+mod binding;
 mod bus_load;
 mod dbc;
 mod e2e;
