@@ -13,6 +13,8 @@
 //!   each message's timing and protection;
 //! * [`e2e`] — end-to-end protection per message: counters and catalogued CRCs, the
 //!   project's `hil` scheme, AUTOSAR profiles 1 and 2;
+//! * [`interaction`] — the plant side's node: sending by send type and cycle time,
+//!   checking and decoding what arrives, monitoring counters and timeouts;
 //! * [`protocol`] — the bench protocol of `fixtures/bench.dbc` as typed messages in SI
 //!   units, with its alive counters and CRC-8 (what `bench-controller` speaks).
 #![warn(missing_docs)]
@@ -20,4 +22,5 @@
 pub mod binding;
 pub mod dbc;
 pub mod e2e;
+pub mod interaction;
 pub mod protocol;

@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use socketcan::Id;
+use socketcan::{CanAnyFrame, CanDataFrame, CanFdFrame, EmbeddedFrame, Id};
 
 use super::error::DbcError;
 use super::signal::{Clamped, Multiplexing, SignalDef};
@@ -114,6 +114,22 @@ impl MessageDef {
         self.line
     }
 
+    /// A frame of this message with `payload` (of [`size`](Self::size) bytes): CAN FD
+    /// with the DBC's bit-rate switching when the message is FD, classical otherwise.
+    pub fn frame(&self, payload: &[u8]) -> Result<CanAnyFrame, DbcError> {
+        self.check_len(payload.len())?;
+        let frame = if self.is_fd {
+            CanFdFrame::new(self.id, payload).map(|mut f| {
+                f.set_brs(self.brs());
+                CanAnyFrame::Fd(f)
+            })
+        } else {
+            CanDataFrame::new(self.id, payload).map(CanAnyFrame::Normal)
+        };
+        // The DBC check refused sizes no frame can carry.
+        frame.ok_or_else(|| self.length_error(payload.len()))
+    }
+
     /// The signal of that name.
     pub fn signal(&self, name: &str) -> Result<&SignalDef, DbcError> {
         self.signal_index(name).map(|i| &self.signals[i])
@@ -134,6 +150,11 @@ impl MessageDef {
                     .collect::<Vec<_>>()
                     .join(", "),
             })
+    }
+
+    /// Whether the message has a multiplexor (and signals it selects).
+    pub fn is_multiplexed(&self) -> bool {
+        self.multiplexor().is_some()
     }
 
     /// The multiplexor signal's index, if the message is multiplexed.

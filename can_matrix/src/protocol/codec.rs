@@ -12,7 +12,7 @@ use std::path::Path;
 use std::sync::OnceLock;
 use std::time::Duration;
 
-use socketcan::{CanAnyFrame, CanDataFrame, CanFdFrame, EmbeddedFrame, Id};
+use socketcan::{CanAnyFrame, EmbeddedFrame, Id};
 
 use super::e2e::{ALIVE_MODULUS, crc8};
 use super::error::ProtocolError;
@@ -374,20 +374,10 @@ impl EncodeMessage for Protocol {
 }
 
 fn build_frame(def: &MessageDef, payload: &[u8]) -> Result<CanAnyFrame, ProtocolError> {
-    let err = |why: &str| ProtocolError::Frame {
+    def.frame(payload).map_err(|e| ProtocolError::Frame {
         message: def.name().to_string(),
-        why: why.to_string(),
-    };
-    if def.is_fd() {
-        let mut f = CanFdFrame::new(def.id(), payload)
-            .ok_or_else(|| err("CAN FD payload over 64 bytes"))?;
-        f.set_brs(def.brs());
-        Ok(CanAnyFrame::Fd(f))
-    } else {
-        CanDataFrame::new(def.id(), payload)
-            .map(CanAnyFrame::Normal)
-            .ok_or_else(|| err("classical payload over 8 bytes"))
-    }
+        why: e.to_string(),
+    })
 }
 
 fn bind(

@@ -4,5 +4,6 @@ mod binding;
 mod bus_load;
 mod dbc;
 mod e2e;
+mod interaction;
 mod protocol;
 mod protocol_pins;
