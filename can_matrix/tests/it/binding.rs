@@ -173,3 +173,46 @@ fn what_does_not_fit_the_dbc_is_named_by_field() {
     let errors = resolve("dbc = \"x.dbc\"\n[[tx]]\nmesage = \"Sensor\"\n", DBC).unwrap_err();
     assert!(errors[0].contains("unknown field `mesage`"), "{errors:?}");
 }
+
+#[test]
+fn a_binding_file_that_does_not_fit_is_told_so_with_its_lines() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("m.dbc"), DBC).unwrap();
+    let path = dir.path().join("b.toml");
+    std::fs::write(
+        &path,
+        "dbc = \"m.dbc\"\n\n[[tx]]\nmessage = \"Sensor\"\n[tx.signals]\nPos = \"boom.position\"\nMood = \"status.mode\"\n",
+    )
+    .unwrap();
+    let e = can_matrix::binding::load(&path).unwrap_err().to_string();
+    assert_eq!(
+        e,
+        format!(
+            "{}:7: tx[0].signals.Mood: message Sensor has no signal Mood; its signals: Pos, Mode",
+            path.display()
+        )
+    );
+    // A DBC that does not exist, or does not parse: its own file and line.
+    std::fs::write(&path, "dbc = \"missing.dbc\"\n").unwrap();
+    let e = can_matrix::binding::load(&path).unwrap_err().to_string();
+    assert!(e.contains("missing.dbc") && e.contains("dbc:"), "{e}");
+    std::fs::write(
+        dir.path().join("bad.dbc"),
+        "VERSION \"\"\n\nBO_ 12 X: 8 Node\n SG_ A : 0|8@1+ (1,0 [0|1] \"\" Node\n",
+    )
+    .unwrap();
+    std::fs::write(&path, "dbc = \"bad.dbc\"\n").unwrap();
+    let e = can_matrix::binding::load(&path).unwrap_err().to_string();
+    assert!(e.contains("bad.dbc:4:"), "{e}");
+    // TOML that is not a binding: the line of the bad key.
+    std::fs::write(
+        &path,
+        "dbc = \"m.dbc\"\n[[rx]]\nmessage = \"Command\"\ntimeot_ms = 3\n",
+    )
+    .unwrap();
+    let e = can_matrix::binding::load(&path).unwrap_err().to_string();
+    assert!(
+        e.starts_with(&format!("{}:", path.display())) && e.contains("unknown field `timeot_ms`"),
+        "{e}"
+    );
+}
