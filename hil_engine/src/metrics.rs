@@ -40,7 +40,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use bench_can::{ExtendedId, Id, Received, StandardId};
-use can_matrix::protocol::Protocol;
+use can_matrix::dbc::Dbc;
 
 use crate::types::{CylinderRow, StepSpan};
 
@@ -426,9 +426,8 @@ impl PeriodRecorder {
         self.untracked
     }
 
-    /// The statistics, plant frames first, each sender by id.
-    pub fn stats(&self) -> Vec<PeriodStats> {
-        let protocol = Protocol::bench();
+    /// The statistics, plant frames first, each sender by id; names from `dbc`.
+    pub fn stats(&self, dbc: &Dbc) -> Vec<PeriodStats> {
         self.ids
             .iter()
             .map(|(&(source, word), iv)| {
@@ -456,8 +455,8 @@ impl PeriodRecorder {
                 PeriodStats {
                     id: hex,
                     name: id
-                        .and_then(|id| protocol.kind_of(id))
-                        .map(|k| k.dbc_name().into()),
+                        .and_then(|id| dbc.message_by_id(id).ok())
+                        .map(|m| m.name().to_string().into()),
                     source,
                     frames: iv.frames,
                     period_mean_us: iv.mean,
@@ -712,7 +711,7 @@ mod tests {
         }
         // The same id from the controller is tracked apart; one frame: no interval.
         p.observe_at(FrameSource::Controller, 0x010, 500_000);
-        let s = p.stats();
+        let s = p.stats(can_matrix::protocol::Protocol::bench().dbc());
         assert_eq!(s.len(), 2);
         let plant = &s[0];
         assert_eq!(
@@ -739,7 +738,10 @@ mod tests {
             p.observe_at(FrameSource::Controller, id, 0);
         }
         p.observe_at(FrameSource::Plant, 0x7FF, 0);
-        assert_eq!(p.stats().len(), MAX_TRACKED_IDS + 1);
+        assert_eq!(
+            p.stats(can_matrix::protocol::Protocol::bench().dbc()).len(),
+            MAX_TRACKED_IDS + 1
+        );
         assert_eq!(p.untracked(), 10);
     }
 

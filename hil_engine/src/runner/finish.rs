@@ -6,14 +6,13 @@
 //! `Finished` so that a polite one leaves by itself, and the logs are flushed before any
 //! figure is computed, so that a report never describes more than the logs show.
 
-use bench_can::CanBus;
-use can_matrix::protocol::{BenchMessage, MessageKind, PlantMode, PlantStatusMsg};
-
-use super::tick::send;
+use super::publish::Status;
 use super::{End, FINISH_WAIT, Run, RunBus, RunError, STOP_GRACE};
 use crate::metrics::Latency;
 use crate::report::{CanReport, CylinderReport, Evidence, Outcome, Report, Verdict};
+use crate::scenario::wiring::SourceKind;
 use crate::supervise::Ended;
+use bench_can::CanBus;
 
 impl<B: RunBus> Run<'_, B> {
     /// Ends the run that ended as `end`: stops the controller, flushes the recorders,
@@ -88,19 +87,27 @@ impl<B: RunBus> Run<'_, B> {
         })
     }
 
-    /// A completed run: `Plant_Status` in mode `Finished` (stamped at the end of the last
-    /// tick in lockstep), and its echo logged. What the controller sends after the end is
-    /// not part of the run.
+    /// A completed run: the status messages once more, in mode `finished` (stamped at the
+    /// end of the last tick in lockstep), and their echoes logged. What the controller
+    /// sends after the end is not part of the run.
     fn tell_finished(&mut self) -> Result<(), RunError> {
         if !self.realtime {
             self.bus.inner_mut().set_tick_time(self.k * self.period_ns);
         }
-        let fin = PlantStatusMsg {
-            mode: PlantMode::Finished,
-            ..PlantStatusMsg::default()
+        let status = Status {
+            finished: true,
+            ..Status::default()
         };
-        let fin = self.enc.encode(&BenchMessage::PlantStatus(fin))?;
-        send(&mut self.bus, &fin.frame, &mut self.counters)?;
+        let t = self.k as f64 * self.period;
+        for pos in 0..self.wiring.tx.len() {
+            if self.wiring.tx[pos]
+                .sources
+                .iter()
+                .any(|s| matches!(s.kind, SourceKind::Mode { .. }))
+            {
+                self.publish_message(pos, t, status, true)?;
+            }
+        }
         // Only our own echo.
         while let Some(rx) = self.bus.try_recv()? {
             if rx.own {
@@ -115,10 +122,8 @@ impl<B: RunBus> Run<'_, B> {
     fn can_report(&self) -> CanReport {
         let counters = &self.counters;
         let stats = self.bus.inner().wire_stats();
-        let alive_lost: u64 = [MessageKind::ValveCmd, MessageKind::Heartbeat]
-            .iter()
-            .filter_map(|kind| counters.alive.tracker(*kind))
-            .map(|t| t.stats().lost)
+        let alive_lost: u64 = (0..self.wiring.rx.len())
+            .map(|m| counters.monitor.counts(m).lost)
             .sum();
         CanReport {
             deadline_misses: counters.deadline_misses,
@@ -137,7 +142,7 @@ impl<B: RunBus> Run<'_, B> {
                 .iter()
                 .filter_map(|k| counters.counts.get(*k))
                 .sum(),
-            periods: self.periods.stats(),
+            periods: self.periods.stats(&self.wiring.loaded.binding.dbc),
             periods_untracked_frames: self.periods.untracked(),
         }
     }

@@ -9,16 +9,16 @@
 //! it did.
 
 use std::collections::BTreeMap;
+use std::time::Duration;
 
 use bench_can::CanBus;
 use bench_can::Received;
 use bench_can::faults::FaultyBus;
-use can_matrix::protocol::{
-    AliveMonitor, BenchMessage, DecodedFrame, EStopMsg, EStopSource, MessageKind, Protocol,
-    ProtocolError, ValveCmdMsg,
-};
+use can_matrix::binding::{Binding, RxRole};
+use can_matrix::interaction::{self, RxError, RxEvent, RxFrame, RxMonitor};
 
 use super::MAX_EVENTS_PER_KIND;
+use crate::scenario::wiring::{BusWiring, SinkKind};
 use crate::types::{BadFrames, EStopInfo, FaultEvent, Layer};
 
 /// The run's counts and events, for the report's `can` section and `faults[]`.
@@ -30,7 +30,8 @@ pub(super) struct Counters {
     pub(super) frames_from_others: u64,
     pub(super) bad: BadFrames,
     pub(super) latency_us: Vec<f64>,
-    pub(super) alive: AliveMonitor,
+    /// Per received message: its counter, when it last came, whether it is stale.
+    pub(super) monitor: RxMonitor,
     pub(super) events: Vec<FaultEvent>,
     /// Every event kind and its uncapped count.
     pub(super) counts: BTreeMap<String, u64>,
@@ -40,7 +41,7 @@ pub(super) struct Counters {
 
 impl Counters {
     /// Nothing counted yet, room for one latency sample per tick.
-    pub(super) fn new(ticks: u64) -> Counters {
+    pub(super) fn new(ticks: u64, monitor: RxMonitor) -> Counters {
         Counters {
             deadline_misses: 0,
             consecutive_misses: 0,
@@ -48,7 +49,7 @@ impl Counters {
             frames_from_others: 0,
             bad: BadFrames::default(),
             latency_us: Vec::with_capacity(ticks as usize),
-            alive: AliveMonitor::new(),
+            monitor,
             events: Vec::new(),
             counts: BTreeMap::new(),
             send_errors: 0,
@@ -93,25 +94,21 @@ impl Counters {
         }
     }
 
-    /// Checks one frame from the controller; returns it if it decoded.
-    pub(super) fn check(
-        &mut self,
-        protocol: &Protocol,
-        rx: &Received,
-        t: f64,
-    ) -> Option<DecodedFrame> {
-        let decoded = protocol.decode(&rx.frame);
-        // Whose frame: the controller sends Valve_Cmd and Heartbeat (also when corrupted:
-        // the id tells), an E-stop says who asks; anything else is another node's.
-        let controllers = match &decoded {
-            Ok(d) => match &d.message {
-                BenchMessage::EStop(m) => m.source == EStopSource::Controller,
-                m => matches!(m, BenchMessage::ValveCmd(_) | BenchMessage::Heartbeat(_)),
+    /// Checks one frame from someone else at run time `t` through the binding; returns
+    /// it decoded if it is good. A bad frame is counted and becomes an event.
+    pub(super) fn check(&mut self, binding: &Binding, rx: &Received, t: f64) -> Option<RxFrame> {
+        let decoded = interaction::decode(binding, &rx.frame);
+        // Whose frame: what the binding receives is the controller's (also when
+        // corrupted: the id tells), but an E-stop says who asks; anything else is
+        // another node's.
+        let received = binding.rx_by_id(bench_can::frame::id_word(&rx.frame));
+        let controllers = match (&decoded, received) {
+            (Ok(f), _) => match binding.rx[f.message].role {
+                Some(RxRole::Estop) => estop_info(binding, f).source == "controller",
+                _ => true,
             },
-            Err(_) => [MessageKind::ValveCmd, MessageKind::Heartbeat]
-                .iter()
-                .filter_map(|k| protocol.message(*k).ok())
-                .any(|m| m.id_word() == bench_can::frame::id_word(&rx.frame)),
+            (Err(_), Some(m)) => binding.rx[m].role != Some(RxRole::Estop),
+            (Err(_), None) => false,
         };
         if controllers {
             self.frames_from_controller += 1;
@@ -119,42 +116,34 @@ impl Counters {
             self.frames_from_others += 1;
         }
         match decoded {
-            Ok(d) => {
-                if matches!(
-                    d.message,
-                    BenchMessage::ValveCmd(_) | BenchMessage::Heartbeat(_) | BenchMessage::EStop(_)
-                ) {
-                    if self.alive.observe(&d).is_error() {
+            Ok(f) => {
+                let now = Duration::from_secs_f64(t.max(0.0));
+                for e in self.monitor.observe(f.message, &f.checked, now) {
+                    if let RxEvent::Counter(_) = e {
                         self.bad.alive_gaps += 1;
                     }
-                    Some(d)
-                } else {
-                    self.bad.unexpected += 1;
-                    self.event(
-                        t,
-                        "unexpected_frame",
-                        format!("{} from the controller", d.kind().dbc_name()),
-                    );
-                    None
                 }
+                Some(f)
             }
             Err(e) => {
                 let kind = match e {
-                    ProtocolError::UnknownId { .. } => {
+                    RxError::UnknownId { .. } => {
                         self.bad.unknown_id += 1;
                         "unknown_id"
                     }
-                    ProtocolError::WrongLength { .. }
-                    | ProtocolError::WrongFormat { .. }
-                    | ProtocolError::NotDataFrame { .. } => {
+                    RxError::Unexpected { .. } => {
+                        self.bad.unexpected += 1;
+                        "unexpected_frame"
+                    }
+                    RxError::WrongFormat { .. } | RxError::WrongLength { .. } => {
                         self.bad.wrong_dlc += 1;
                         "wrong_dlc"
                     }
-                    ProtocolError::CrcMismatch { .. } => {
+                    RxError::Crc { .. } => {
                         self.bad.crc_errors += 1;
                         "crc_error"
                     }
-                    _ => {
+                    RxError::OutOfRange { .. } => {
                         self.bad.out_of_range += 1;
                         "out_of_range"
                     }
@@ -166,46 +155,75 @@ impl Counters {
     }
 
     /// Handles one frame from someone else on the bus (already logged) at tick `k`, time
-    /// `t`: checks it, feeds the watchdog, latches an E-stop. Returns the command if it is
-    /// a `Valve_Cmd`.
+    /// `t`: checks it, puts what it commands into `commands` (the plant's inputs), feeds
+    /// the watchdog, latches an E-stop. Returns whether it is the paced controller's
+    /// answer of the tick.
     pub(super) fn inbound(
         &mut self,
-        protocol: &Protocol,
+        wiring: &BusWiring,
         rx: &Received,
         t: f64,
         k: u64,
         watch: &mut Watch,
-    ) -> Option<ValveCmdMsg> {
-        match self.check(protocol, rx, t).map(|d| d.message) {
-            Some(BenchMessage::ValveCmd(cmd)) => Some(cmd),
-            Some(BenchMessage::Heartbeat(_)) => {
-                watch.last_heartbeat_tick = k;
-                None
-            }
-            Some(BenchMessage::EStop(msg)) => {
+        commands: &mut [f64],
+    ) -> bool {
+        let binding = &wiring.loaded.binding;
+        let Some(f) = self.check(binding, rx, t) else {
+            return false;
+        };
+        let msg = &binding.rx[f.message];
+        match msg.role {
+            Some(RxRole::Heartbeat) => watch.last_heartbeat_tick = k,
+            Some(RxRole::Estop) => {
                 if watch.estop.is_none() {
-                    let info = EStopInfo::of(&msg);
+                    let info = estop_info(binding, &f);
                     self.push(FaultEvent {
                         t_s: t,
                         kind: "estop".to_string(),
                         detail: format!(
-                            "EStop_Req from {} ({}): E-stop latched, valves centred",
-                            info.source, info.reason
+                            "{} from {} ({}): E-stop latched, valves centred",
+                            binding.rx_def(msg).name(),
+                            info.source,
+                            info.reason
                         ),
                         id: Some(format!("0x{:03X}", rx.id())),
-                        estop: Some(info),
+                        estop: Some(info.clone()),
                         ..FaultEvent::default()
                     });
                     watch.estop = Some(EStopLatch {
                         tick: k,
                         t_s: t,
-                        msg,
+                        info,
                     });
                 }
-                None
             }
-            _ => None,
+            None => {}
         }
+        for (sink, v) in wiring.rx[f.message].sinks.iter().zip(&f.values) {
+            if let (SinkKind::Input(i), Some(v)) = (sink.kind, v) {
+                commands[i] = (v - sink.offset) / sink.scale;
+            }
+        }
+        wiring.pacing.is_some_and(|(_, answer)| answer == f.message)
+    }
+}
+
+/// An E-stop request's source and reason, by the names of its signals' value tables
+/// (`unknown` where the message has no such signal or the value no name).
+fn estop_info(binding: &Binding, f: &RxFrame) -> EStopInfo {
+    let msg = &binding.rx[f.message];
+    let name = |port: &str| {
+        msg.signals
+            .iter()
+            .zip(&f.raws)
+            .find(|(s, _)| s.port == port)
+            .and_then(|(s, raw)| raw.and_then(|r| s.state_name(r)))
+            .unwrap_or("unknown")
+            .to_string()
+    };
+    EStopInfo {
+        source: name("estop.source"),
+        reason: name("estop.reason"),
     }
 }
 
@@ -233,5 +251,5 @@ impl Watch {
 pub(super) struct EStopLatch {
     pub(super) tick: u64,
     pub(super) t_s: f64,
-    pub(super) msg: EStopMsg,
+    pub(super) info: EStopInfo,
 }

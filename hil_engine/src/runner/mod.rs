@@ -116,7 +116,9 @@ use bench_can::faults::FaultyBus;
 use bench_can::virtual_bus::{Host, HostConfig, fresh_name};
 use bench_can::wire_model::WireConfig;
 use bench_can::{BusError, BusSpec, OpenError};
-use can_matrix::protocol::{BusProfile, Encoder, Protocol, ProtocolError, ValveCmdMsg};
+use can_matrix::binding::Binding;
+use can_matrix::dbc::DbcError;
+use can_matrix::interaction::TxSchedule;
 use plant_models::{FaultError, StepError};
 
 use crate::metrics::{PeriodRecorder, TrackingRecorder};
@@ -126,11 +128,13 @@ use crate::report::Outcome;
 use crate::scenario::{FaultSchedule, Mode, Prepared};
 use crate::supervise::{SuperviseError, Supervised};
 use crate::types::CylinderRow;
+use can_matrix::protocol::ReferenceMsg;
 
 mod bus;
 mod finish;
 mod inbound;
 mod plant_faults;
+mod publish;
 mod startup;
 mod tick;
 
@@ -156,9 +160,10 @@ pub enum RunError {
     /// The controller could not be started.
     #[error(transparent)]
     Supervise(#[from] SuperviseError),
-    /// A frame could not be encoded (a bug: the harness's own values are in range).
+    /// A frame could not be encoded (a bug: the harness's values are checked, NaN
+    /// withheld, out-of-range clamped).
     #[error("cannot encode a frame: {0}")]
-    Encode(#[from] ProtocolError),
+    Encode(#[from] DbcError),
     /// The plant refused a step.
     #[error("plant step failed: {0}")]
     Plant(#[from] StepError),
@@ -222,11 +227,7 @@ pub fn run_with(
     rt: &RealtimeOptions,
 ) -> Result<Outcome, RunError> {
     let sc = &prepared.scenario.file;
-    let (bitrate, data_bitrate) = Protocol::bench().bitrates();
-    let wire = WireConfig {
-        bitrate,
-        data_bitrate,
-    };
+    let wire = wire_config(&prepared.bus.loaded.binding);
     // `virtual:` alone is a fresh private bus (the parser wants a name).
     let spec = match sc.bus.as_str() {
         "virtual:" => None,
@@ -314,8 +315,8 @@ struct Run<'a, B: RunBus> {
     stop: Option<&'a AtomicBool>,
     /// Called after every tick with (ticks done, ticks in all).
     progress: Option<&'a dyn Fn(u64, u64)>,
-    /// The bench's CAN protocol (the DBC).
-    protocol: &'static Protocol,
+    /// The bus: the binding and its signals wired to this run (shared with `prepared`).
+    wiring: std::sync::Arc<crate::scenario::wiring::BusWiring>,
     /// The bus's name as given to the controller (`{bus}`), for the report.
     bus_name: String,
     /// The controller's command line as run (`{bus}` replaced), for the report.
@@ -331,8 +332,6 @@ struct Run<'a, B: RunBus> {
     period_ns: u64,
     /// Ticks in the run.
     ticks: u64,
-    /// Which reference frames the bus carries (one cylinder or three).
-    profile: BusProfile,
     /// Lockstep: how long to wait for the controller's answer, wall clock.
     response: Duration,
     /// The deadline of an answer in words, for the `deadline_miss` events.
@@ -346,8 +345,10 @@ struct Run<'a, B: RunBus> {
     // What the ticks change.
     /// The next tick.
     k: u64,
-    /// Encodes the harness's frames (and counts their alive counters).
-    enc: Encoder<'static>,
+    /// When each sent message is due, and its counters.
+    tx: TxSchedule,
+    /// One value per bound signal of the message being encoded (reused every frame).
+    tx_values: Vec<f64>,
     /// Counts and events for the report.
     counters: Counters,
     /// Heartbeat, safe state, E-stop.
@@ -358,10 +359,13 @@ struct Run<'a, B: RunBus> {
     periods: PeriodRecorder,
     /// Tracking metrics per cylinder.
     trackers: Vec<TrackingRecorder>,
-    /// Commands on their way to the valves (`command_delay_ticks` of them).
-    pipeline: VecDeque<ValveCmdMsg>,
-    /// The latest command from the controller (held when one is missing).
-    last_cmd: ValveCmdMsg,
+    /// Commanded inputs on their way to the plant (`command_delay_ticks` of them), each
+    /// a full input vector (only the commanded entries are set).
+    pipeline: VecDeque<Vec<f64>>,
+    /// The latest commanded inputs from the controller (held when a frame is missing).
+    last_cmd: Vec<f64>,
+    /// The references of the current tick, per cylinder.
+    refs: Vec<ReferenceMsg>,
     /// The plant's inputs, each tick.
     inputs: Vec<f64>,
     /// One `signals.csv` row per cylinder, each tick.
@@ -376,6 +380,16 @@ impl<B: RunBus> Run<'_, B> {
     /// A signal asked the run to stop.
     fn stopped(&self) -> bool {
         self.stop.is_some_and(|s| s.load(Ordering::Relaxed))
+    }
+}
+
+/// The bus bit rates of a binding's DBC (`Baudrate`, `BaudrateCANFD`), the wire model's
+/// defaults where it has none.
+fn wire_config(binding: &Binding) -> WireConfig {
+    let d = WireConfig::default();
+    WireConfig {
+        bitrate: binding.dbc.bitrate().unwrap_or(d.bitrate),
+        data_bitrate: binding.dbc.data_bitrate().unwrap_or(d.data_bitrate),
     }
 }
 

@@ -15,9 +15,7 @@
 use std::time::{Duration, Instant};
 
 use bench_can::faults::FaultyBus;
-use can_matrix::protocol::{
-    BenchMessage, BusProfile, Cylinder, Encoder, HeartbeatMsg, Protocol, ValveCmdMsg,
-};
+use can_matrix::interaction::{RxMonitor, TxSchedule};
 
 use super::inbound::{Counters, Watch};
 use super::{End, Run, RunBus, RunError, RunOptions, recorded_outputs};
@@ -82,7 +80,7 @@ impl<'a, B: RunBus> Run<'a, B> {
         rt_opts: &RealtimeOptions,
     ) -> Result<(Self, Option<End>), RunError> {
         let sc = &prepared.scenario.file;
-        let protocol = Protocol::bench();
+        let wiring = std::sync::Arc::new(prepared.bus.clone());
         let realtime = sc.mode == Mode::Realtime;
         bus.set_recv_own(true)?;
         // The harness's side of the bus goes through the scenario's bus faults (an empty
@@ -108,15 +106,8 @@ impl<'a, B: RunBus> Run<'a, B> {
 
         let period = sc.period;
         let ticks = prepared.scenario.ticks();
-        let profile = if prepared
-            .cylinders
-            .iter()
-            .all(|c| c.cylinder == Cylinder::Bucket)
-        {
-            BusProfile::BucketOnly
-        } else {
-            BusProfile::ThreeCylinders
-        };
+        let binding = &wiring.loaded.binding;
+        let n_inputs = prepared.plant.ports().inputs().len();
         let response = Duration::from_secs_f64(sc.controller.response_timeout_s);
         let delay = sc.controller.command_delay_ticks as usize;
         let miss_window = if realtime {
@@ -134,7 +125,8 @@ impl<'a, B: RunBus> Run<'a, B> {
             schedule,
             stop: opts.stop,
             progress: opts.progress,
-            protocol,
+            tx: TxSchedule::new(binding),
+            tx_values: Vec::new(),
             bus_name,
             controller_argv: spec.argv,
             output_values: vec![0.0; outputs.len()],
@@ -143,21 +135,21 @@ impl<'a, B: RunBus> Run<'a, B> {
             period,
             period_ns: (period * 1e9).round() as u64,
             ticks,
-            profile,
             response,
             miss_window,
             grants,
             wall_start: now,
             tick_loop_start: now,
             k: 0,
-            enc: Encoder::new(protocol),
-            counters: Counters::new(ticks),
+            counters: Counters::new(ticks, RxMonitor::new(binding)),
             watch: Watch::default(),
             periods: PeriodRecorder::default(),
             trackers: vec![TrackingRecorder::default(); prepared.cylinders.len()],
-            pipeline: std::iter::repeat_n(ValveCmdMsg::default(), delay).collect(),
-            last_cmd: ValveCmdMsg::default(),
-            inputs: vec![0.0; prepared.plant.ports().inputs().len()],
+            pipeline: std::iter::repeat_n(vec![0.0; n_inputs], delay).collect(),
+            last_cmd: vec![0.0; n_inputs],
+            refs: Vec::with_capacity(prepared.cylinders.len()),
+            inputs: vec![0.0; n_inputs],
+            wiring,
             rows: vec![CylinderRow::default(); prepared.cylinders.len()],
             events_shown: 0,
             names,
@@ -198,10 +190,11 @@ impl<'a, B: RunBus> Run<'a, B> {
                 if rx.own {
                     continue;
                 }
-                if let Some(BenchMessage::Heartbeat(HeartbeatMsg { .. })) = self
-                    .counters
-                    .check(self.protocol, &rx, 0.0)
-                    .map(|d| d.message)
+                // The first heartbeat (or, with a binding that has none, the first valid
+                // frame of anything the controller sends) says it is up.
+                let binding = &self.wiring.loaded.binding;
+                if let Some(f) = self.counters.check(binding, &rx, 0.0)
+                    && self.wiring.heartbeat.is_none_or(|h| h == f.message)
                 {
                     return Ok(None);
                 }

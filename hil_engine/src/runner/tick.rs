@@ -13,15 +13,11 @@ use std::time::Instant;
 use bench_can::faults::FaultyBus;
 use bench_can::frame::CanAnyFrame;
 use bench_can::{BusError, CanBus, Received};
-use can_matrix::protocol::{
-    BenchMessage, BusProfile, Cylinder, MotionMsg, PlantFaults, PlantMode, PlantStatusMsg,
-    PressureMsg, ReferenceMsg, SyncMsg, ValveCmdMsg,
-};
 
 use super::inbound::Counters;
 use super::{End, Run, RunBus, RunError, SAFE_STATE_HOLD_S, plant_faults};
 use crate::record::TimingRow;
-use crate::types::{CylinderRow, EStopInfo};
+use crate::types::CylinderRow;
 
 impl<B: RunBus> Run<'_, B> {
     /// Ticks from `self.k` to the last, or until the run ends early.
@@ -64,12 +60,21 @@ impl<B: RunBus> Run<'_, B> {
             self.period,
             &mut self.counters,
         )?;
-        // 1. The plant's frames for tick k: `Sync`, and once everything that preceded it
-        // on the bus is read (an E-stop among it shows in this tick), the rest.
-        let sync_sent = self.send_sync()?;
+        // The references of tick k, per cylinder (sent, and recorded with the step).
+        self.refs.clear();
+        self.refs.extend(
+            self.prepared
+                .cylinders
+                .iter()
+                .map(|c| c.reference.sample(t)),
+        );
+        // 1. The plant's frames for tick k: the tick message (`Sync`), and once
+        // everything that preceded it on the bus is read (an E-stop among it shows in
+        // this tick), the rest.
+        let sync_sent = self.send_sync(t)?;
         let safe = self.watch.safe_since.is_some();
         let estopped = self.watch.estop.is_some();
-        let refs = self.publish(t, safe, estopped)?;
+        self.publish(t, safe, estopped)?;
         // What the faults did to this tick's frames, before what the controller makes of it.
         self.take_bus_events();
         // 2. The controller's answer (not waited for in the safe state or E-stop).
@@ -79,7 +84,7 @@ impl<B: RunBus> Run<'_, B> {
             return Ok(Some(end));
         }
         // 3. The command that drives this step.
-        self.apply(t, &refs, latency)?;
+        self.apply(t, latency)?;
         self.k += 1;
         if let Some(p) = self.progress {
             p(self.k, self.ticks);
@@ -111,39 +116,47 @@ impl<B: RunBus> Run<'_, B> {
         let prev = seen as f64 * self.period;
         // Halted (safe state, E-stop), commands are not waited for: none is late.
         let halted = self.watch.halted();
-        if let Some(cmd) = self
-            .counters
-            .inbound(self.protocol, rx, prev, seen, &mut self.watch)
+        let answer = self.counters.inbound(
+            &self.wiring,
+            rx,
+            prev,
+            seen,
+            &mut self.watch,
+            &mut self.last_cmd,
+        );
+        if answer
             && !halted
+            && let Some(clock) = self.clock.as_mut()
         {
-            if let Some(clock) = self.clock.as_mut() {
-                clock.late_command();
-            }
-            self.last_cmd = cmd;
+            clock.late_command();
         }
     }
 
-    /// Sends tick `self.k`'s `Sync` and returns when it left (where the controller's
-    /// latency counts from). On a bus whose order is made elsewhere ([`RunBus::orders_by_echo`]:
-    /// SocketCAN, a broker in another process) it then reads up to the `Sync`'s own echo:
-    /// a frame that reached the bus after the drain but before the `Sync` (an operator's
-    /// `EStop_Req`, a late command) is the last tick's, and an E-stop among them shows in
-    /// this tick's `Plant_Status`, as the bus order says it must. The wait is bounded
-    /// ([`echo_wait`]): a receive fault that swallows the echo costs that, not the run.
-    fn send_sync(&mut self) -> Result<Instant, RunError> {
+    /// Sends tick `self.k`'s tick message (`Sync`; nothing without pacing) and returns
+    /// when it left (where the controller's latency counts from). On a bus whose order is
+    /// made elsewhere ([`RunBus::orders_by_echo`]: SocketCAN, a broker in another
+    /// process) it then reads up to the tick message's own echo: a frame that reached
+    /// the bus after the drain but before it (an operator's `EStop_Req`, a late command)
+    /// is the last tick's, and an E-stop among them shows in this tick's status, as the
+    /// bus order says it must. The wait is bounded ([`echo_wait`]): a receive fault that
+    /// swallows the echo costs that, not the run.
+    fn send_sync(&mut self, t: f64) -> Result<Instant, RunError> {
         let sent = Instant::now();
-        let sync = self.enc.encode(&BenchMessage::Sync(SyncMsg {
-            tick: self.k as u32,
-            period: self.period,
-        }))?;
-        let on_wire = send(&mut self.bus, &sync.frame, &mut self.counters)?;
+        let Some((pos, _)) = self.wiring.pacing else {
+            return Ok(sent);
+        };
+        let status = self.status(self.watch.safe_since.is_some(), self.watch.estop.is_some());
+        let on_wire = self.publish_message(pos, t, status, false)?;
         if on_wire > 0 && self.bus.inner().orders_by_echo() {
             let deadline = sent + echo_wait(self.period);
-            let sync_id = bench_can::frame::id_word(&sync.frame);
+            let binding = &self.wiring.loaded.binding;
+            let tick_id = binding
+                .tx_def(&binding.tx[self.wiring.tx[pos].message])
+                .id_word();
             while let Some(rx) = self.bus.recv(Some(deadline))? {
                 self.take_bus_events();
                 self.log(&rx)?;
-                if rx.own && bench_can::frame::id_word(&rx.frame) == sync_id {
+                if rx.own && bench_can::frame::id_word(&rx.frame) == tick_id {
                     break;
                 }
                 self.leftover(&rx);
@@ -152,107 +165,31 @@ impl<B: RunBus> Run<'_, B> {
         Ok(sent)
     }
 
-    /// Sends the plant's frames of tick `self.k` at time `t` after its `Sync`:
-    /// `Plant_Status` (its mode from `safe` and `estopped`), each cylinder's `Motion` and
-    /// `Pressure`, the references. Returns the references, by cylinder index.
-    fn publish(
-        &mut self,
-        t: f64,
-        safe: bool,
-        estopped: bool,
-    ) -> Result<[ReferenceMsg; 3], RunError> {
-        let active = |sensor| plant_faults::any_on(&self.schedule.plant, &self.plant_on, sensor);
-        let status = PlantStatusMsg {
-            mode: if estopped {
-                PlantMode::EStop
-            } else if safe {
-                PlantMode::SafeState
-            } else {
-                PlantMode::Running
-            },
-            faults: PlantFaults {
-                sensor: active(true),
-                valve: active(false),
-                ctrl_timeout: safe,
-                ctrl_crc: self.counters.bad.crc_errors > 0,
-                ..PlantFaults::default()
-            },
-            safe_state: safe || estopped,
-            estop: estopped,
-        };
-        let (bus, counters, enc) = (&mut self.bus, &mut self.counters, &mut self.enc);
-        let status = enc.encode(&BenchMessage::PlantStatus(status))?;
-        send(bus, &status.frame, counters)?;
-        let out = self.prepared.plant.outputs();
-        let get = |i: Option<usize>| i.map_or(0.0, |i| out[i]);
-        let mut refs = [ReferenceMsg::default(); 3];
-        for c in &self.prepared.cylinders {
-            let motion = MotionMsg {
-                position: out[c.position],
-                velocity: get(c.velocity),
-                force: get(c.load_force),
-            };
-            let pressure = PressureMsg {
-                cap: get(c.pressure_cap),
-                rod: get(c.pressure_rod),
-                spool: get(c.spool),
-            };
-            // A NaN reading (sensor dropout) has no encoding: that sensor frame is not sent.
-            for (valid, msg) in [
-                (
-                    [motion.position, motion.velocity, motion.force]
-                        .iter()
-                        .all(|v| !v.is_nan()),
-                    BenchMessage::Motion(c.cylinder, motion),
-                ),
-                (
-                    [pressure.cap, pressure.rod, pressure.spool]
-                        .iter()
-                        .all(|v| !v.is_nan()),
-                    BenchMessage::Pressure(c.cylinder, pressure),
-                ),
-            ] {
-                if valid {
-                    let f = enc.encode(&msg)?;
-                    send(bus, &f.frame, counters)?;
-                } else {
-                    counters.sensor_withheld += 1;
-                    counters.event(
-                        t,
-                        "sensor_invalid",
-                        format!(
-                            "{} not sent: a reading is NaN (sensor dropout)",
-                            msg.kind().dbc_name()
-                        ),
-                    );
-                }
-            }
-            refs[c.cylinder.index()] = c.reference.sample(t);
-        }
-        match self.profile {
-            BusProfile::BucketOnly => {
-                for f in enc.encode_reference(Cylinder::Bucket, &refs[0])? {
-                    send(bus, &f.frame, counters)?;
-                }
-            }
-            BusProfile::ThreeCylinders => {
-                let f = enc.encode(&BenchMessage::RefAll(refs))?;
-                send(bus, &f.frame, counters)?;
+    /// Sends the plant's frames of tick `self.k` at time `t` after the tick message:
+    /// every other message of the run that is due, in the binding's order, its status
+    /// signals from `safe` and `estopped`.
+    fn publish(&mut self, t: f64, safe: bool, estopped: bool) -> Result<(), RunError> {
+        let status = self.status(safe, estopped);
+        let tick = self.wiring.pacing.map(|(pos, _)| pos);
+        for pos in 0..self.wiring.tx.len() {
+            if Some(pos) != tick {
+                self.publish_message(pos, t, status, false)?;
             }
         }
-        Ok(refs)
+        Ok(())
     }
 
-    /// Waits for the controller's `Valve_Cmd` for tick `self.k` (time `t`): in lockstep up
+    /// Waits for the paced controller's answer for tick `self.k` (time `t`): in lockstep up
     /// to the response timeout after `sync_sent`, in real time up to the next tick's
-    /// deadline, not at all when `halted` (what is there is still read). Returns the
-    /// command, if one came, and its latency, µs (not when halted).
+    /// deadline, not at all when `halted` (what is there is still read). A free-running
+    /// controller is not waited for: what it sends until the deadline is read. Returns
+    /// whether the answer came, and its latency, µs (not when halted).
     fn answer(
         &mut self,
         t: f64,
         halted: bool,
         sync_sent: Instant,
-    ) -> Result<(Option<ValveCmdMsg>, Option<f64>), RunError> {
+    ) -> Result<(bool, Option<f64>), RunError> {
         let k = self.k;
         let deadline = match &self.clock {
             _ if halted => sync_sent,
@@ -266,7 +203,7 @@ impl<B: RunBus> Run<'_, B> {
             .as_ref()
             .filter(|_| !halted)
             .map(|clock| clock.spin_start(k + 1));
-        let mut answer = None;
+        let mut answer = false;
         let mut latency = None;
         loop {
             let wait = match spin_from {
@@ -284,11 +221,11 @@ impl<B: RunBus> Run<'_, B> {
             if rx.own {
                 continue;
             }
-            if let Some(cmd) = self
+            if self
                 .counters
-                .inbound(self.protocol, &rx, t, k, &mut self.watch)
+                .inbound(&self.wiring, &rx, t, k, &mut self.watch, &mut self.last_cmd)
             {
-                answer = Some(cmd);
+                answer = true;
                 if !halted {
                     let us = sync_sent.elapsed().as_secs_f64() * 1e6;
                     self.counters.latency_us.push(us);
@@ -304,26 +241,24 @@ impl<B: RunBus> Run<'_, B> {
     /// held at the top of the tick): an E-stop or a safe state held long enough ends the
     /// run; otherwise the answer is taken or the miss counted, and too many misses in a
     /// row or a silent heartbeat trip the safe state.
-    fn watchdog(&mut self, t: f64, safe: bool, answer: Option<ValveCmdMsg>) -> Option<End> {
+    fn watchdog(&mut self, t: f64, safe: bool, answer: bool) -> Option<End> {
         let (k, period) = (self.k, self.period);
         let limits = &self.prepared.scenario.file.controller;
         if let Some(e) = &self.watch.estop {
             // Latched (in this tick or before): held, then the run ends.
             if (k - e.tick) as f64 * period >= SAFE_STATE_HOLD_S - 1e-12 {
-                let info = EStopInfo::of(&e.msg);
                 return Some(End::ControllerFault(format!(
                     "E-stop: EStop_Req from {} ({}) at t = {:.3} s",
-                    info.source, info.reason, e.t_s
+                    e.info.source, e.info.reason, e.t_s
                 )));
             }
         } else if !safe {
             let counters = &mut self.counters;
             match answer {
-                Some(cmd) => {
-                    self.last_cmd = cmd;
-                    counters.consecutive_misses = 0;
-                }
-                None => {
+                // The command is already the latest (received into `last_cmd`).
+                true => counters.consecutive_misses = 0,
+                false if self.wiring.pacing.is_none() => {}
+                false => {
                     counters.deadline_misses += 1;
                     counters.consecutive_misses += 1;
                     counters.event(
@@ -364,34 +299,27 @@ impl<B: RunBus> Run<'_, B> {
     /// with the load disturbances, records the tick (`signals.csv` with the references
     /// `refs`, `timing.csv` with the answer's `latency`, the events), and steps the plant
     /// one period (timed in real time).
-    fn apply(
-        &mut self,
-        t: f64,
-        refs: &[ReferenceMsg; 3],
-        latency: Option<f64>,
-    ) -> Result<(), RunError> {
-        self.pipeline.push_back(self.last_cmd);
-        let mut applied = self.pipeline.pop_front().unwrap_or_default();
-        if self.watch.halted() {
-            applied = ValveCmdMsg::default();
-        }
+    fn apply(&mut self, t: f64, latency: Option<f64>) -> Result<(), RunError> {
+        // The commands through their delay: the latest in, the oldest out.
+        self.pipeline.push_back(self.last_cmd.clone());
+        let applied = self.pipeline.pop_front().unwrap_or_default();
         self.inputs.iter_mut().for_each(|x| *x = 0.0);
+        // Halted (safe state, E-stop): nothing the controller commands gets through.
+        if !self.watch.halted() {
+            for &i in &self.wiring.commanded {
+                self.inputs[i] = applied[i];
+            }
+        }
         let truth = self.prepared.plant.true_outputs();
         for (i, c) in self.prepared.cylinders.iter().enumerate() {
-            let j = c.cylinder.index();
-            let u = if applied.enable[j] {
-                applied.volts[j]
-            } else {
-                0.0
-            };
+            let u = self.inputs[c.valve_command];
             let load = c.disturbance.as_ref().map_or(0.0, |d| d.force(t));
-            self.inputs[c.valve_command] = u;
             if let Some(f) = c.external_force {
                 self.inputs[f] = load;
             }
             let tv = |i: Option<usize>| i.map_or(0.0, |i| truth[i]);
             self.rows[i] = CylinderRow {
-                reference: refs[j].position,
+                reference: self.refs[i].position,
                 position: truth[c.position],
                 velocity: tv(c.velocity),
                 pressure_cap: tv(c.pressure_cap),

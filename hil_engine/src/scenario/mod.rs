@@ -14,7 +14,9 @@
 //!    (`[[faults]]`: layer, kind, each kind's fields, windows; see [`faults`]).
 //! 2. [`Scenario::prepare`]: the things that need the world — the plant is built from the
 //!    registry with its parameter file, the wiring is checked (every referenced cylinder
-//!    has its ports on the plant and its frames in the bench protocol), each reference
+//!    has its ports on the plant), the binding is loaded and wired to the plant
+//!    ([`wiring`]: each signal's port found, converted, able to carry it; each
+//!    controlled valve driven; each cycle time one the period serves), each reference
 //!    stays inside the plant's declared `<cyl>.position` range over the whole run, the
 //!    controller's program exists (resolved through `PATH` like a shell), and the output
 //!    directory can be written; each plant fault's target exists on the plant and takes
@@ -27,13 +29,14 @@
 pub mod faults;
 pub mod realtime;
 pub mod signal;
+pub mod wiring;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use can_matrix::protocol::Cylinder;
+use can_matrix::binding::{self, LoadError};
 use plant_models::config::{FieldError, Validator};
 use plant_models::{ConfigError, ParamDoc, Plant, Registry, RegistryError};
 
@@ -66,6 +69,16 @@ pub enum ScenarioError {
     /// The file of a `csv` reference: `FILE:LINE: MESSAGE (the file of FIELD)`.
     #[error(transparent)]
     Csv(#[from] signal::CsvError),
+    /// The binding (or its DBC) cannot be loaded, or does not fit its DBC.
+    #[error(transparent)]
+    Binding(#[from] LoadError),
+    /// The binding does not fit this run (its plant, references, period or mode):
+    /// `BINDING:LINE: FIELD: MESSAGE`, one line each.
+    #[error("{}", .errors.join("\n"))]
+    Wiring {
+        /// Each error, on its line of the binding file.
+        errors: Vec<String>,
+    },
     /// The output directory cannot be created or written.
     #[error("output directory {}: cannot be written: {message}", path.display())]
     OutputDir {
@@ -255,6 +268,10 @@ pub struct ScenarioFile {
     /// `socketcan:IFACE`.
     #[serde(default = "default_bus")]
     pub bus: String,
+    /// The binding (a DBC connected to the plant), relative to the scenario file;
+    /// absent: the project's bench protocol ([`default_binding`]).
+    #[serde(default)]
+    pub binding: Option<PathBuf>,
     /// `lockstep` (default) or `realtime`.
     #[serde(default = "default_mode")]
     pub mode: Mode,
@@ -324,13 +341,14 @@ pub struct Scenario {
     doc: ParamDoc,
 }
 
-/// One cylinder of the run: its protocol identity and plant ports.
+/// One cylinder of the run: its plant ports, reference and load.
 #[derive(Debug, Clone)]
 pub struct CylinderWiring {
     /// Name in the scenario and the plant (`bucket`).
     pub name: String,
-    /// Which cylinder's frames carry it.
-    pub cylinder: Cylinder,
+    /// Its place in the run's order (the bench's bucket, arm, boom first, then the
+    /// plant's other cylinders in its order), which also seeds its random load.
+    pub order: u64,
     /// The reference.
     pub reference: Reference,
     /// The load disturbance, if any.
@@ -359,8 +377,10 @@ pub struct Prepared {
     pub scenario: Scenario,
     /// The plant, reset and seeded.
     pub plant: Box<dyn Plant>,
-    /// The cylinders, in bus order (bucket, arm, boom).
+    /// The cylinders, in the run's order (bucket, arm, boom, then any other).
     pub cylinders: Vec<CylinderWiring>,
+    /// The bus: the binding and its signals wired to this run.
+    pub bus: wiring::BusWiring,
     /// The controller's argv with `{bus}` still in it; `argv[0]` resolved to a path.
     pub controller_argv: Vec<String>,
     /// The controller's working directory.
@@ -608,6 +628,7 @@ impl Scenario {
         let cylinders = self.wire(plant.as_ref())?;
         faults::check_targets(&self.path, &self.faults, plant.as_ref())?;
         self.check_bus()?;
+        let bus = self.wire_bus(plant.as_ref(), &cylinders)?;
 
         let cwd = self
             .file
@@ -642,6 +663,7 @@ impl Scenario {
         check_out_dir(out_dir)?;
         Ok(Prepared {
             cylinders,
+            bus,
             plant,
             controller_argv: argv,
             controller_cwd: cwd,
@@ -666,20 +688,60 @@ impl Scenario {
         })
     }
 
+    /// The binding file: the scenario's `binding`, or the shipped bench protocol.
+    pub fn binding_path(&self) -> PathBuf {
+        match &self.file.binding {
+            Some(b) => self.dir().join(b),
+            None => default_binding(),
+        }
+    }
+
+    /// Loads the binding and wires it to this run.
+    fn wire_bus(
+        &self,
+        plant: &dyn Plant,
+        cylinders: &[CylinderWiring],
+    ) -> Result<wiring::BusWiring, ScenarioError> {
+        let path = self.binding_path();
+        if self.file.binding.is_some() && !path.is_file() {
+            return Err(self.field(
+                "binding",
+                format!("no such binding file {}", path.display()),
+            ));
+        }
+        let loaded = std::sync::Arc::new(binding::load(&path)?);
+        let names: Vec<String> = cylinders.iter().map(|c| c.name.clone()).collect();
+        let facts = wiring::RunFacts {
+            plant,
+            plant_name: &self.file.plant.name,
+            cylinders: &names,
+            period: self.file.period,
+            mode: self.file.mode,
+        };
+        wiring::wire(std::sync::Arc::clone(&loaded), &facts).map_err(|errors| {
+            ScenarioError::Wiring {
+                errors: errors
+                    .iter()
+                    .map(|e| {
+                        format!(
+                            "{}:{}: {}: {}",
+                            path.display(),
+                            loaded.line_of(&e.field),
+                            e.field,
+                            e.message
+                        )
+                    })
+                    .collect(),
+            }
+        })
+    }
+
     fn wire(&self, plant: &dyn Plant) -> Result<Vec<CylinderWiring>, ScenarioError> {
         let ports = plant.ports();
         let mut out = Vec::new();
         for (name, reference) in &self.file.reference {
             let field = format!("reference.{name}");
-            let Some(cylinder) = Cylinder::ALL
-                .into_iter()
-                .find(|c| c.name().eq_ignore_ascii_case(name))
-            else {
-                return Err(self.field(
-                    &field,
-                    format!("`{name}` is not a cylinder of the bench protocol (bucket, arm, boom)"),
-                ));
-            };
+            let order = cylinder_order(name, ports);
             let input = |p: &str| ports.input_index(&format!("{name}.{p}"));
             let output = |p: &str| ports.output_index(&format!("{name}.{p}"));
             let (Some(valve_command), Some(position)) =
@@ -706,7 +768,7 @@ impl Scenario {
                 .disturbance
                 .get(name)
                 .cloned()
-                .map(|d| d.seeded(self.file.seed, cylinder.index() as u64));
+                .map(|d| d.seeded(self.file.seed, order));
             let external_force = input("external_force");
             if disturbance.is_some() && external_force.is_none() {
                 return Err(self.field(
@@ -736,7 +798,7 @@ impl Scenario {
             }
             out.push(CylinderWiring {
                 name: name.clone(),
-                cylinder,
+                order,
                 reference: reference.clone(),
                 disturbance,
                 valve_command,
@@ -749,9 +811,37 @@ impl Scenario {
                 spool: output("spool_position"),
             });
         }
-        out.sort_by_key(|c| c.cylinder);
+        out.sort_by_key(|c| c.order);
         Ok(out)
     }
+}
+
+/// The bench's cylinders, in the order its protocol, `signals.csv` and the random loads'
+/// streams have always had them.
+const BENCH_CYLINDERS: [&str; 3] = ["bucket", "arm", "boom"];
+
+/// A cylinder's place in a run: the bench's three first, in their order, then the
+/// plant's others in the order it declares their valve commands.
+fn cylinder_order(name: &str, ports: &plant_models::PortSpec) -> u64 {
+    if let Some(i) = BENCH_CYLINDERS.iter().position(|c| *c == name) {
+        return i as u64;
+    }
+    let declared = ports
+        .inputs()
+        .iter()
+        .position(|p| p.name == format!("{name}.valve_command"))
+        .unwrap_or(usize::MAX / 2);
+    (BENCH_CYLINDERS.len() + declared) as u64
+}
+
+/// The binding a scenario that names none uses: `$HIL_DEFAULT_BINDING` if set, else the
+/// project's bench protocol, `fixtures/bindings/bench.toml` of this build's workspace.
+pub fn default_binding() -> PathBuf {
+    std::env::var_os("HIL_DEFAULT_BINDING")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/bindings/bench.toml")
+        })
 }
 
 /// The directory of the scenario file `path` (`.` for a bare file name).
