@@ -7,6 +7,7 @@ mod common;
 mod decode;
 mod estop;
 mod faults;
+mod golden;
 mod identify;
 mod interop;
 mod paper;
