@@ -342,12 +342,23 @@ pub struct PeriodStats {
     pub period_max_us: f64,
     /// Peak-to-peak jitter, `period_max_us - period_min_us`, µs.
     pub jitter_us: f64,
+    /// The matrix's cycle time of the message, µs (`null`: none, or not a message of it).
+    #[serde(default)]
+    pub cycle_us: Option<f64>,
+    /// Intervals over 1.5 cycle times: frames missing from the cyclic stream.
+    #[serde(default)]
+    pub gaps: u64,
+    /// Received messages: how often nothing came for the message's timeout.
+    #[serde(default)]
+    pub timeouts: u64,
 }
 
 /// Running interval statistics of one (sender, id) (Welford's mean and variance).
 #[derive(Debug, Clone, Copy)]
 struct Intervals {
     frames: u64,
+    /// Intervals over 1.5 cycle times (frames missing from a cyclic stream).
+    gaps: u64,
     last_ns: u64,
     mean: f64,
     m2: f64,
@@ -367,9 +378,20 @@ pub const MAX_TRACKED_IDS: usize = 64;
 pub struct PeriodRecorder {
     ids: BTreeMap<(FrameSource, u32), Intervals>,
     untracked: u64,
+    /// The matrix's cycle time per id word, µs: the reference of the gaps.
+    cycles: BTreeMap<u32, f64>,
 }
 
 impl PeriodRecorder {
+    /// A recorder that knows each id's cycle time (id word with bit 31 for extended
+    /// ids, µs), to count gaps and report the cycle beside the measured period.
+    pub fn with_cycles(cycles: impl IntoIterator<Item = (u32, f64)>) -> Self {
+        PeriodRecorder {
+            cycles: cycles.into_iter().collect(),
+            ..PeriodRecorder::default()
+        }
+    }
+
     /// Notes one frame (its bus timestamp and id; `own` frames are the harness's).
     pub fn observe(&mut self, rx: &Received) {
         let source = if rx.own {
@@ -402,6 +424,9 @@ impl PeriodRecorder {
             iv.m2 += delta * (dt - iv.mean);
             iv.min = iv.min.min(dt);
             iv.max = iv.max.max(dt);
+            if self.cycles.get(&word).is_some_and(|c| dt > 1.5 * c) {
+                iv.gaps += 1;
+            }
             return;
         }
         if self.ids.keys().filter(|k| k.0 == source).count() >= MAX_TRACKED_IDS {
@@ -412,6 +437,7 @@ impl PeriodRecorder {
             key,
             Intervals {
                 frames: 1,
+                gaps: 0,
                 last_ns: t_ns,
                 mean: 0.0,
                 m2: 0.0,
@@ -468,6 +494,9 @@ impl PeriodRecorder {
                     period_min_us: min,
                     period_max_us: max,
                     jitter_us: max - min,
+                    cycle_us: self.cycles.get(&word).copied(),
+                    gaps: iv.gaps,
+                    timeouts: 0,
                 }
             })
             .collect()

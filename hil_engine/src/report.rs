@@ -19,11 +19,12 @@ use crate::metrics::{Latency, PeriodStats, TrackingMetrics, TrackingRecorder};
 use crate::scenario::{Mode, Scenario};
 use crate::types::{BadFrames, FaultEvent};
 
-/// Version of the `report.json` schema. 1.1 added (additively) per-step metrics
+/// Version of the `report.json` schema. 1.3 added the per-id cycle times, gaps and
+/// timeouts of `can.periods[]`. 1.1 added (additively) per-step metrics
 /// (`steps[]`, `rise_time_s`, `overshoot_mm`), `command_total_variation_v_per_s`,
 /// `can.periods[]`, `can.periods_untracked_frames`, `can.safe_state_trips` and the
 /// criteria on them.
-pub const SCHEMA_VERSION: &str = "1.2";
+pub const SCHEMA_VERSION: &str = "1.3";
 
 /// What a run gives back: its [`Report`] (what `report.json` holds), the in-memory
 /// [`Evidence`] behind it, and where its files are. Callers take what they need from

@@ -211,6 +211,8 @@ pub struct RxCounts {
 #[derive(Debug, Clone)]
 struct Watch {
     tracker: Option<CounterTracker>,
+    /// Whether its timeout is watched (a caller that watches it otherwise turns it off).
+    timed: bool,
     last: Option<Duration>,
     stale: bool,
     counts: RxCounts,
@@ -246,12 +248,20 @@ impl RxMonitor {
                         .protection
                         .counter_modulus()
                         .map(CounterTracker::with_modulus),
+                    timed: true,
                     last: None,
                     stale: false,
                     counts: RxCounts::default(),
                 })
                 .collect(),
         }
+    }
+
+    /// Stops watching message `m`'s timeout (its caller watches it another way, e.g. a
+    /// paced controller's answer, tick by tick).
+    pub fn without_timeout(mut self, m: usize) -> Self {
+        self.watches[m].timed = false;
+        self
     }
 
     /// A good frame of message `m` at `now`; returns what it says about the stream.
@@ -285,7 +295,9 @@ impl RxMonitor {
     pub fn timeouts(&mut self, binding: &Binding, now: Duration, since: Duration) -> Vec<usize> {
         let mut out = Vec::new();
         for (i, (w, m)) in self.watches.iter_mut().zip(&binding.rx).enumerate() {
-            let Some(timeout) = m.timeout else { continue };
+            let Some(timeout) = m.timeout.filter(|_| w.timed) else {
+                continue;
+            };
             let last = w.last.unwrap_or(since);
             if !w.stale && now.saturating_sub(last) > timeout {
                 w.stale = true;

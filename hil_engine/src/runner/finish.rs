@@ -118,6 +118,25 @@ impl<B: RunBus> Run<'_, B> {
         Ok(())
     }
 
+    /// The per-id figures, with each received message's timeouts.
+    fn period_stats(&self) -> Vec<crate::metrics::PeriodStats> {
+        let binding = &self.wiring.loaded.binding;
+        let mut stats = self.periods.stats(&binding.dbc);
+        for s in stats
+            .iter_mut()
+            .filter(|s| s.source == crate::metrics::FrameSource::Controller)
+        {
+            if let Some(m) = binding
+                .rx
+                .iter()
+                .position(|m| s.name.as_deref() == Some(binding.rx_def(m).name()))
+            {
+                s.timeouts = self.counters.monitor.counts(m).timeouts;
+            }
+        }
+        stats
+    }
+
     /// The report's `can` section from the counts, the wire figures and the log.
     fn can_report(&self) -> CanReport {
         let counters = &self.counters;
@@ -142,7 +161,7 @@ impl<B: RunBus> Run<'_, B> {
                 .iter()
                 .filter_map(|k| counters.counts.get(*k))
                 .sum(),
-            periods: self.periods.stats(&self.wiring.loaded.binding.dbc),
+            periods: self.period_stats(),
             periods_untracked_frames: self.periods.untracked(),
         }
     }

@@ -141,9 +141,16 @@ impl<'a, B: RunBus> Run<'a, B> {
             wall_start: now,
             tick_loop_start: now,
             k: 0,
-            counters: Counters::new(ticks, RxMonitor::new(binding)),
+            counters: Counters::new(ticks, monitor(&wiring)),
             watch: Watch::default(),
-            periods: PeriodRecorder::default(),
+            periods: PeriodRecorder::with_cycles(
+                binding
+                    .tx
+                    .iter()
+                    .map(|m| binding.tx_def(m))
+                    .chain(binding.rx.iter().map(|m| binding.rx_def(m)))
+                    .filter_map(|d| Some((d.id_word(), d.cycle_time()?.as_secs_f64() * 1e6))),
+            ),
             trackers: vec![TrackingRecorder::default(); prepared.cylinders.len()],
             pipeline: std::iter::repeat_n(vec![0.0; n_inputs], delay).collect(),
             last_cmd: vec![0.0; n_inputs],
@@ -218,4 +225,17 @@ impl<'a, B: RunBus> Run<'a, B> {
             }
         }
     }
+}
+
+/// The receive monitor of a run. Under pacing the answer and the heartbeat are watched
+/// tick by tick (deadline misses, the heartbeat timeout), not by their binding timeouts.
+fn monitor(wiring: &crate::scenario::wiring::BusWiring) -> RxMonitor {
+    let mut m = RxMonitor::new(&wiring.loaded.binding);
+    if let Some((_, answer)) = wiring.pacing {
+        m = m.without_timeout(answer);
+        if let Some(h) = wiring.heartbeat {
+            m = m.without_timeout(h);
+        }
+    }
+    m
 }

@@ -14,9 +14,12 @@ use bench_can::faults::FaultyBus;
 use bench_can::frame::CanAnyFrame;
 use bench_can::{BusError, CanBus, Received};
 
+use can_matrix::binding::OnTimeout;
+
 use super::inbound::Counters;
 use super::{End, Run, RunBus, RunError, SAFE_STATE_HOLD_S, plant_faults};
 use crate::record::TimingRow;
+use crate::scenario::wiring::{BusWiring, SinkKind};
 use crate::types::CylinderRow;
 
 impl<B: RunBus> Run<'_, B> {
@@ -269,15 +272,23 @@ impl<B: RunBus> Run<'_, B> {
                 }
             }
             let silent = (k - self.watch.last_heartbeat_tick) as f64 * period;
+            let stale = stale_messages(
+                &self.wiring,
+                counters,
+                k * self.period_ns,
+                t,
+                &mut self.last_cmd,
+            );
             let why = if counters.consecutive_misses >= limits.max_consecutive_misses {
                 Some(format!(
                     "{} consecutive deadline misses",
                     counters.consecutive_misses
                 ))
-            } else if silent > limits.heartbeat_timeout_s + 1e-12 {
+            } else if self.wiring.heartbeat.is_some() && silent > limits.heartbeat_timeout_s + 1e-12
+            {
                 Some(format!("no heartbeat for {silent:.3} s"))
             } else {
-                None
+                stale
             };
             if let Some(why) = why {
                 counters.event(t, "safe_state", format!("watchdog: {why}; valves centred"));
@@ -388,6 +399,52 @@ pub(super) fn send<B: CanBus>(
         }
         Err(e) => Err(e.into()),
     }
+}
+
+/// The received messages that went stale at tick time `now_ns` (run time `t`), each an
+/// `rx_timeout` event, their inputs handled as the binding says: held, zeroed (in
+/// `commands`), or the safe state (the reason, returned). Under pacing the answer and the
+/// heartbeat are not among them (the monitor does not time them out): the deadline misses
+/// and the heartbeat timeout watch those, tick by tick.
+fn stale_messages(
+    wiring: &BusWiring,
+    counters: &mut Counters,
+    now_ns: u64,
+    t: f64,
+    commands: &mut [f64],
+) -> Option<String> {
+    let binding = &wiring.loaded.binding;
+    let now = std::time::Duration::from_nanos(now_ns);
+    let mut trip = None;
+    for m in counters
+        .monitor
+        .timeouts(binding, now, std::time::Duration::ZERO)
+    {
+        let msg = &binding.rx[m];
+        let name = binding.rx_def(msg).name();
+        let timeout_ms = msg.timeout.map_or(0.0, |d| d.as_secs_f64() * 1e3);
+        let what = match msg.on_timeout {
+            OnTimeout::SafeState => {
+                trip.get_or_insert_with(|| format!("{name} not received for {timeout_ms} ms"));
+                "safe state"
+            }
+            OnTimeout::Hold => "its values held",
+            OnTimeout::Zero => {
+                for sink in &wiring.rx[m].sinks {
+                    if let SinkKind::Input(i) = sink.kind {
+                        commands[i] = 0.0;
+                    }
+                }
+                "its values zeroed"
+            }
+        };
+        counters.event(
+            t,
+            "rx_timeout",
+            format!("{name}: nothing received for its timeout of {timeout_ms} ms; {what}"),
+        );
+    }
+    trip
 }
 
 /// How long [`Run::send_sync`] waits at most for the `Sync`'s echo: a quarter period, at
