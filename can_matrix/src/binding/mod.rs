@@ -44,10 +44,12 @@ pub enum LoadError {
         message: String,
     },
     /// The DBC it names could not be loaded.
-    #[error("{path}: dbc: {source}")]
+    #[error("{path}:{line}: dbc: {source}")]
     Dbc {
         /// The binding file.
         path: PathBuf,
+        /// The line of its `dbc` key.
+        line: usize,
         /// Why.
         source: crate::dbc::DbcError,
     },
@@ -95,6 +97,7 @@ pub fn load(path: &Path) -> Result<Loaded, LoadError> {
     let dbc_path = dir.join(&file.dbc);
     let dbc = crate::dbc::Dbc::from_file(&dbc_path).map_err(|source| LoadError::Dbc {
         path: path.to_path_buf(),
+        line: line_of(&text, "dbc"),
         source,
     })?;
     match Binding::resolve(&file, dbc) {
