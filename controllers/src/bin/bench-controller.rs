@@ -64,6 +64,19 @@ struct Args {
     /// Consecutive ticks with lost or corrupt sensor frames before 0 V is commanded.
     #[arg(long, default_value_t = 5)]
     fault_limit: u32,
+    /// The bench protocol's DBC, read through the project's DBC layer (default:
+    /// `$HIL_BENCH_DBC`, else this build's `fixtures/bench.dbc`).
+    #[arg(long)]
+    dbc: Option<std::path::PathBuf>,
+}
+
+/// The DBC a bench-controller without `--dbc` reads.
+fn default_dbc() -> std::path::PathBuf {
+    std::env::var_os("HIL_BENCH_DBC")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| {
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/bench.dbc")
+        })
 }
 
 /// What one cylinder has received since the last `Sync`.
@@ -101,7 +114,7 @@ fn parse_cylinder(name: &str) -> Result<Cylinder> {
 }
 
 impl Loop {
-    fn new(args: &Args) -> Result<Loop> {
+    fn new(args: &Args, protocol: &'static Protocol) -> Result<Loop> {
         let algo: Algorithm = args.algo.parse().map_err(|_| {
             anyhow!(
                 "--algo: unknown algorithm '{}'; valid: {}",
@@ -136,7 +149,7 @@ impl Loop {
             ever_seen: [false; 3],
             refs: ReferenceAssembler::new(),
             alive: AliveMonitor::new(),
-            encoder: Encoder::new(Protocol::bench()),
+            encoder: Encoder::new(protocol),
             tick: None,
             bad_this_tick: false,
             bad_ticks: 0,
@@ -296,10 +309,15 @@ impl Loop {
 }
 
 fn run(args: &Args, stop: &AtomicBool) -> Result<()> {
-    let mut lp = Loop::new(args).map_err(|e| e.context(Invalid))?;
+    let path = args.dbc.clone().unwrap_or_else(default_dbc);
+    // One protocol for the process's life: leaked, so frames and encoders can hold it.
+    let protocol: &'static Protocol =
+        Box::leak(Box::new(Protocol::from_file(&path).map_err(|e| {
+            anyhow::anyhow!("{}: {e}", path.display()).context(Invalid)
+        })?));
+    let mut lp = Loop::new(args, protocol).map_err(|e| e.context(Invalid))?;
     let mut bus = bench_can::open(&args.bus)?;
     lp.heartbeat(bus.as_mut(), CtrlState::Ready)?;
-    let protocol = Protocol::bench();
     let mut corrupt_reported = 0u64;
     while !stop.load(Ordering::Relaxed) {
         let Some(rx) = bus.recv(Some(Instant::now() + Duration::from_millis(100)))? else {
