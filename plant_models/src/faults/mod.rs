@@ -42,7 +42,8 @@
 //! Noise uses one ChaCha8 stream per output port, seeded from the plant's seed and the
 //! port's index, created at reset: the same seed and the same calls give bit-identical
 //! noise, and switching noise on for one port does not change another port's sequence.
-//! Gaussian samples come from the Box-Muller transform (one sample per draw).
+//! Gaussian samples are `rand_distr`'s `StandardNormal` (the ziggurat method) scaled by the
+//! fault's `std_dev`, drawn from the port's stream.
 //!
 //! | file | job |
 //! |---|---|

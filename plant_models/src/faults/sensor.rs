@@ -5,6 +5,7 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 
 use crate::plant::{Plant, PortSpec, StepError};
 
@@ -78,12 +79,6 @@ impl<P: Plant> SensorFaultLayer<P> {
             .collect();
     }
 
-    fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
-        let u1 = 1.0 - rng.random::<f64>(); // (0, 1]
-        let u2 = rng.random::<f64>();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-
     fn apply(&mut self) {
         let t = self.inner.time();
         let truth = self.inner.outputs();
@@ -101,7 +96,7 @@ impl<P: Plant> SensorFaultLayer<P> {
                     v += rate * (t - t_on);
                 }
                 if let Some(sd) = f.noise {
-                    v += sd * Self::gaussian(&mut self.rngs[i]);
+                    v += sd * self.rngs[i].sample::<f64, _>(StandardNormal);
                 }
                 match f.dropout {
                     Some(DropoutMode::Nan) => v = f64::NAN,
