@@ -20,6 +20,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
+use nix::sys::signal::{Signal, killpg};
+use nix::unistd::Pid;
+
 /// Why the controller could not be started.
 #[derive(Debug, thiserror::Error)]
 pub enum SuperviseError {
@@ -177,14 +180,14 @@ impl Supervised {
     pub fn stop(&mut self, grace: Duration) -> (Ended, bool) {
         if self.poll().is_none() {
             self.stopped_by_us = true;
-            self.signal_group(libc::SIGTERM);
+            self.signal_group(Signal::SIGTERM);
             let deadline = Instant::now() + grace;
             while self.poll().is_none() && Instant::now() < deadline {
                 std::thread::sleep(Duration::from_millis(2));
             }
         }
         // Whatever the leader did, nothing of its group may outlive the run.
-        self.signal_group(libc::SIGKILL);
+        self.signal_group(Signal::SIGKILL);
         if self.ended.is_none()
             && let Ok(s) = self.child.wait()
         {
@@ -196,11 +199,9 @@ impl Supervised {
         )
     }
 
-    fn signal_group(&self, sig: libc::c_int) {
-        // SAFETY: killpg on the group we created; ESRCH (group gone) is fine.
-        unsafe {
-            libc::killpg(self.pgid, sig);
-        }
+    fn signal_group(&self, sig: Signal) {
+        // The group we created; ESRCH (group gone) is fine.
+        let _ = killpg(Pid::from_raw(self.pgid), sig);
     }
 }
 

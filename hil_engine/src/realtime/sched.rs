@@ -19,7 +19,15 @@
 //!
 //! [`Applied`] undoes all of it when dropped (the library may be used by a longer-lived
 //! program than `hil`).
+//!
+//! The calls go through `nix`'s safe wrappers (affinity, `mlockall`, `getrlimit`,
+//! `geteuid`), whose `Errno` is the same errno as a `std::io::Error`'s; `nix` has no
+//! wrapper for `sched_setscheduler`, so that one stays a `libc` call.
 
+use nix::sched::{CpuSet, sched_getaffinity, sched_setaffinity};
+use nix::sys::mman::{MlockAllFlags, mlockall, munlockall};
+use nix::sys::resource::{RLIM_INFINITY, Resource, getrlimit};
+use nix::unistd::{Pid, geteuid};
 use serde::Serialize;
 
 /// What to ask for.
@@ -125,44 +133,27 @@ fn refusal(what: &'static str, err: std::io::Error) -> Refusal {
 
 /// The CPUs this process may run on (`sched_getaffinity`), ascending.
 pub fn allowed_cpus() -> Vec<usize> {
-    // SAFETY: a zeroed cpu_set_t is an empty set; sched_getaffinity fills ours.
-    let set = unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
-            return vec![0];
-        }
-        set
+    let Ok(set) = sched_getaffinity(Pid::from_raw(0)) else {
+        return vec![0];
     };
-    (0..libc::CPU_SETSIZE as usize)
-        // SAFETY: CPU_ISSET reads the set we own, index below CPU_SETSIZE.
-        .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
+    (0..CpuSet::count())
+        .filter(|&c| set.is_set(c).unwrap_or(false))
         .collect()
 }
 
-fn affinity_set(cpus: &[usize]) -> libc::cpu_set_t {
-    // SAFETY: a zeroed cpu_set_t is an empty set; CPU_SET writes into it in range.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        for &c in cpus {
-            libc::CPU_SET(c, &mut set);
-        }
-        set
+/// The set of `cpus`; `EINVAL` for one beyond the set's size.
+fn affinity_set(cpus: &[usize]) -> nix::Result<CpuSet> {
+    let mut set = CpuSet::new();
+    for &c in cpus {
+        set.set(c)?;
     }
+    Ok(set)
 }
 
 /// Pins process or thread `pid` (0: the calling thread) to `cpu`.
 pub fn pin(pid: libc::pid_t, cpu: usize) -> std::io::Result<()> {
-    if cpu >= libc::CPU_SETSIZE as usize {
-        return Err(std::io::Error::from_raw_os_error(libc::EINVAL));
-    }
-    let set = affinity_set(&[cpu]);
-    // SAFETY: sched_setaffinity reads the set we own.
-    let rc = unsafe { libc::sched_setaffinity(pid, std::mem::size_of::<libc::cpu_set_t>(), &set) };
-    if rc == 0 {
-        Ok(())
-    } else {
-        Err(std::io::Error::last_os_error())
-    }
+    let set = affinity_set(&[cpu])?;
+    Ok(sched_setaffinity(Pid::from_raw(pid), &set)?)
 }
 
 /// Puts process `pid` (its main thread; 0: the calling thread) under `SCHED_FIFO` at
@@ -221,28 +212,19 @@ pub fn apply(req: &Request) -> Applied {
         }
     }
     if req.mlock {
-        // SAFETY: geteuid and getrlimit have no failure modes that matter here.
-        let unlimited = unsafe {
-            let mut r = libc::rlimit {
-                rlim_cur: 0,
-                rlim_max: 0,
-            };
-            libc::geteuid() == 0
-                || (libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut r) == 0
-                    && r.rlim_cur == libc::RLIM_INFINITY)
-        };
+        let unlimited = geteuid().is_root()
+            || getrlimit(Resource::RLIMIT_MEMLOCK).is_ok_and(|(soft, _)| soft == RLIM_INFINITY);
         let flags = if unlimited {
-            libc::MCL_CURRENT | libc::MCL_FUTURE
+            MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE
         } else {
-            libc::MCL_CURRENT
+            MlockAllFlags::MCL_CURRENT
         };
-        // SAFETY: mlockall takes flags only.
-        if unsafe { libc::mlockall(flags) } == 0 {
-            a.granted.mlock = true;
-            a.granted.mlock_future = unlimited;
-        } else {
-            a.refused
-                .push(refusal("mlock", std::io::Error::last_os_error()));
+        match mlockall(flags) {
+            Ok(()) => {
+                a.granted.mlock = true;
+                a.granted.mlock_future = unlimited;
+            }
+            Err(e) => a.refused.push(refusal("mlock", e.into())),
         }
     }
     if let Some(prio) = req.priority {
@@ -259,20 +241,20 @@ pub fn apply(req: &Request) -> Applied {
 
 impl Drop for Applied {
     fn drop(&mut self) {
-        // SAFETY: restoring the normal scheduler, our previous affinity, unlocking memory;
-        // failures leave things as they are, which is harmless at the end of a run.
-        unsafe {
-            if self.granted.sched_fifo {
-                let param = libc::sched_param { sched_priority: 0 };
+        // Restoring the normal scheduler, our previous affinity, unlocking memory; failures
+        // leave things as they are, which is harmless at the end of a run.
+        if self.granted.sched_fifo {
+            let param = libc::sched_param { sched_priority: 0 };
+            // SAFETY: sched_setscheduler reads a param we own.
+            unsafe {
                 libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
             }
-            if let Some(cpus) = &self.previous_cpus {
-                let set = affinity_set(cpus);
-                libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-            }
-            if self.granted.mlock {
-                libc::munlockall();
-            }
+        }
+        if let Some(Ok(set)) = self.previous_cpus.as_deref().map(affinity_set) {
+            let _ = sched_setaffinity(Pid::from_raw(0), &set);
+        }
+        if self.granted.mlock {
+            let _ = munlockall();
         }
     }
 }
@@ -314,6 +296,17 @@ mod tests {
             "{:?}",
             a.refused
         );
+    }
+
+    /// The errno of a refusal survives the wrapper: a CPU beyond the kernel's set size is
+    /// `EINVAL` from `nix`'s `CpuSet`, as it was from the `libc` call.
+    #[test]
+    fn pinning_beyond_the_cpu_set_is_einval() {
+        let e = pin(0, 1 << 20).unwrap_err();
+        assert_eq!(e.raw_os_error(), Some(libc::EINVAL), "{e}");
+        let r = Refusal::from_io("cpu", e);
+        assert!(r.error.starts_with("EINVAL: Invalid argument"), "{r:?}");
+        assert_eq!(r.to_string(), format!("cpu refused: {}", r.error));
     }
 
     #[test]
