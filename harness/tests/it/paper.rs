@@ -113,16 +113,12 @@ fn paper_writes_markdown_and_json_with_all_entries() {
     assert!(d.stdout.contains("PSO-NNDO-SMBC"));
 }
 
-/// A controller that exits at start fails its runs: here the ramp case asks for a cylinder
-/// the bus does not carry (`--cylinders arm`), so `bench-controller` says so and exits in
-/// all three of its runs. `hil paper` still writes both files, shows those runs as failed
-/// and the ramp's claims as n/a, decides the other cases' claims, and exits 1.
-#[test]
-fn paper_with_a_failing_controller_shows_no_numbers_for_it_and_exits_1() {
-    ensure_bench_controller();
-    let dir = tempfile::tempdir().unwrap();
+/// The four cases of `fixtures/paper/` copied into `dir/cases` (their plant file named by
+/// its absolute path, so they run from there), each case's text passed through
+/// `edit(case, text)` first.
+fn write_cases(dir: &Path, edit: impl Fn(&str, String) -> String) -> std::path::PathBuf {
     let ws = workspace();
-    let cases = dir.path().join("cases");
+    let cases = dir.join("cases");
     std::fs::create_dir(&cases).unwrap();
     let plant = ws.join("fixtures/plants/bench_cylinder.toml");
     for case in ["step_extend", "step_retract", "sine", "ramp"] {
@@ -132,13 +128,68 @@ fn paper_with_a_failing_controller_shows_no_numbers_for_it_and_exits_1() {
                 "\"../plants/bench_cylinder.toml\"",
                 &format!("{:?}", plant.display().to_string()),
             );
-        let text = if case == "ramp" {
+        std::fs::write(cases.join(format!("{case}.toml")), edit(case, text)).unwrap();
+    }
+    cases
+}
+
+/// A case directory whose sine is not the paper's (100 mm at 0.5 Hz, where the paper's is
+/// 125 mm at 0.325 Hz) is titled by what its file holds, in both outputs; the other cases
+/// keep the paper's descriptions, which their files match.
+#[test]
+fn paper_titles_each_case_from_its_file() {
+    ensure_bench_controller();
+    let dir = tempfile::tempdir().unwrap();
+    let cases = write_cases(dir.path(), |case, text| {
+        if case == "sine" {
+            text.replace("amplitude = 0.125", "amplitude = 0.1")
+                .replace("freq_hz = 0.325", "freq_hz = 0.5")
+        } else {
+            text
+        }
+    });
+    let sine = std::fs::read_to_string(cases.join("sine.toml")).unwrap();
+    assert!(sine.contains("amplitude = 0.1\n") && sine.contains("freq_hz = 0.5\n"));
+    let out = dir.path().join("paper");
+    let d = run_paper(&out, &cases, &workspace().join("fixtures/gains"), "0.1");
+    assert_eq!(d.code, Some(0), "{}\n{}", d.stdout, d.stderr);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("comparison.json")).unwrap())
+            .unwrap();
+    let titles: Vec<(&str, &str)> = ["step_extend", "step_retract", "sine", "ramp"]
+        .iter()
+        .map(|k| (*k, json["cases"][k]["title"].as_str().unwrap()))
+        .collect();
+    assert_eq!(
+        titles,
+        [
+            ("step_extend", "step, extending 0 -> 100 mm"),
+            ("step_retract", "step, retracting 110 -> 10 mm"),
+            ("sine", "sine 100 mm, 0.5 Hz"),
+            ("ramp", "ramp 0.01 m/s"),
+        ]
+    );
+    let md = std::fs::read_to_string(out.join("comparison.md")).unwrap();
+    assert!(md.contains("\n### sine 100 mm, 0.5 Hz (0.1 s)\n"), "{md}");
+    assert!(!md.contains("0.325 Hz"), "{md}");
+}
+
+/// A controller that exits at start fails its runs: here the ramp case asks for a cylinder
+/// the bus does not carry (`--cylinders arm`), so `bench-controller` says so and exits in
+/// all three of its runs. `hil paper` still writes both files, shows those runs as failed
+/// and the ramp's claims as n/a, decides the other cases' claims, and exits 1.
+#[test]
+fn paper_with_a_failing_controller_shows_no_numbers_for_it_and_exits_1() {
+    ensure_bench_controller();
+    let dir = tempfile::tempdir().unwrap();
+    let ws = workspace();
+    let cases = write_cases(dir.path(), |case, text| {
+        if case == "ramp" {
             text.replace("\"--cylinders\", \"bucket\"", "\"--cylinders\", \"arm\"")
         } else {
             text
-        };
-        std::fs::write(cases.join(format!("{case}.toml")), text).unwrap();
-    }
+        }
+    });
     let out = dir.path().join("paper");
     let d = run_paper(&out, &cases, &ws.join("fixtures/gains"), "0.3");
     d.assert_code(1);
