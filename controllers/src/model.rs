@@ -1,6 +1,6 @@
 //! The plant model the sliding-mode controller is configured with, and the model terms
 //! `g3`, `f` and `x3` it computes from the *measured* position, velocity and pressures
-//! (Tao et al. 2025, eqs. 1-16; `shared/paper.md` section 3).
+//! (Tao et al. 2025, eqs. 1-16; `docs/paper.md`, "The paper, digested" 3).
 //!
 //! Why a controller-side model and not `plant_models`: the controller knows only what a
 //! commissioning engineer would type into it (data-sheet numbers and an identified mass),
@@ -25,10 +25,10 @@
 //! ```
 //!
 //! which is `x3' = (A1 P1' - A2 P2')/m` with the pressure equations of section 3 and the
-//! valve flows `Q_i = kq k_i u R_i`. `x3` is read with the `/m` (paper.md: the print omits
-//! it, which would make `x3` a force and `x2' = x3` dimensionally wrong). Friction, load
-//! force and weight are not in `x3`: they are part of the disturbance the paper lumps into
-//! `d` (and which the NNDO estimates).
+//! valve flows `Q_i = kq k_i u R_i`. `x3` is read with the `/m` (`docs/paper.md`, "The
+//! paper, digested" 3: the print omits it, which would make `x3` a force and `x2' = x3`
+//! dimensionally wrong). Friction, load force and weight are not in `x3`: they are part of
+//! the disturbance the paper lumps into `d` (and which the NNDO estimates).
 //!
 //! The position origin is the plant's: `x1 = 0` fully retracted, so `V01` is the cap-side
 //! dead volume and `V02 = dead_volume_rod + A2 stroke` the rod-side volume at `x1 = 0`.
@@ -45,7 +45,7 @@
 //! | `dead_volume_cap` | 1.5e-4 | m^3 | `V01`: the plant team's estimate (hose, passages) |
 //! | `dead_volume_rod` | 1.5e-4 | m^3 | rod-side dead volume; `V02 = this + A2 stroke` |
 //! | `bulk_modulus` | 1.7e9 | Pa | Table 1 |
-//! | `moving_mass` | 833 | kg | effective mass reflected to the rod, chosen by the plant team so the hydraulic mode is the paper's identified 33.5 Hz (G2, paper.md section 8); Table 1's 40 kg is the rod alone |
+//! | `moving_mass` | 833 | kg | effective mass reflected to the rod, chosen by the plant team so the hydraulic mode is the paper's identified 33.5 Hz (G2, `docs/paper.md`, "The paper, digested" 8); Table 1's 40 kg is the rod alone |
 //! | `viscous_friction` | 9000 | N s/m | `B`: plant team's choice for G2's damping; used by [`PlantModel::hydraulic_mode`], and in `x3` and `f` only with `model_forces` (`crate::smbc`; otherwise friction is part of `d`) |
 //! | `weight` | 981 | N | `G` along the rod, + pushes the rod in: the plant team's estimate (100 kg); in `x3` only with `model_forces` |
 //! | `leakage` | 2e-14 | m^3/(s Pa) | `Ct`, plant team's estimate (0.012 L/min at 10 MPa) |
@@ -236,7 +236,7 @@ impl PlantModel {
 
     /// The rod forces the paper's velocity equation models besides the pressures and the
     /// external load, `B x2 + G` (N, positive pushing the rod in): `x2' = (A1 P1 - A2 P2 -
-    /// B x2 - F_L - G)/m` (`shared/paper.md` section 3).
+    /// B x2 - F_L - G)/m` (`docs/paper.md`, "The paper, digested" 3).
     pub fn modelled_force(&self, x2: f64) -> f64 {
         self.viscous_friction * x2 + self.weight
     }

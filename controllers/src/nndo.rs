@@ -1,6 +1,6 @@
 //! The RBF neural-network disturbance observer (NNDO) of Tao et al. (2025), eqs. 36-53
-//! (`shared/paper.md` section 5), and the NNDO-SMBC controller that feeds its estimate
-//! forward.
+//! (`docs/paper.md`, "The paper, digested" 5), and the NNDO-SMBC controller that feeds its
+//! estimate forward.
 //!
 //! # Observer
 //!

@@ -1,5 +1,5 @@
 //! The paper's baseline: a discrete PID with anti-windup, a filtered derivative and output
-//! saturation (Tao et al. 2025, section 7; `shared/paper.md` section 7).
+//! saturation (Tao et al. 2025, section 7; `docs/paper.md`, "The paper, digested" 7).
 //!
 //! # Law
 //!

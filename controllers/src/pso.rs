@@ -1,6 +1,6 @@
-//! The particle swarm optimiser of Tao et al. (2025), eqs. 55-59 (`shared/paper.md`
-//! section 6), generic over the dimension and the fitness, seeded, with batch evaluation;
-//! and the ITAE fitness.
+//! The particle swarm optimiser of Tao et al. (2025), eqs. 55-59 (`docs/paper.md`,
+//! "The paper, digested" 6), generic over the dimension and the fitness, seeded, with batch
+//! evaluation; and the ITAE fitness.
 //!
 //! # Algorithm
 //!
@@ -21,8 +21,9 @@
 //! uniform in `[0, 1)` from a ChaCha8 generator seeded with [`PsoConfig::seed`]. The swarm
 //! is evaluated `K_max` times, `particles * K_max` evaluations in all (the paper's 6 x 100 =
 //! 600). The inertia reading (`w(0) = 0.5`) is the digest's reconstruction of the garbled
-//! print. Note that the paper's acceleration schedule is the *reverse* of the usual
-//! time-varying one: it starts purely social (`c2 = 2`) and ends purely cognitive.
+//! print (`docs/paper.md`, "The paper, digested" 6). Note that the paper's acceleration
+//! schedule is the *reverse* of the usual time-varying one: it starts purely social
+//! (`c2 = 2`) and ends purely cognitive.
 //!
 //! * **Velocity clamp**: `v_max = velocity_fraction * (hi - lo)` per dimension, default
 //!   0.5; the paper does not state one. With the paper's inertia (`<= 0.5`) it rarely acts,

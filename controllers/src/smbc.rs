@@ -1,5 +1,6 @@
 //! The sliding-mode backstepping controller (SMBC) of Tao et al. (2025), eqs. 17-29
-//! (`shared/paper.md` section 4), exactly as published, plus an optional boundary layer.
+//! (`docs/paper.md`, "The paper, digested" 4), exactly as published, plus an optional
+//! boundary layer.
 //!
 //! # Law
 //!
@@ -89,12 +90,13 @@
 //! The paper's model is `x2' = (A1 P1 - A2 P2 - B x2 - F_L - G)/m` and its chain
 //! `x2' = x3`, so its `x3` can only be the acceleration with the load in it, and its bench
 //! measures the load force. By default `x3 = (A1 P1 - A2 P2)/m` from the pressures alone
-//! (`shared/paper.md` reads it so), and a load then enters as the `x2`-channel
-//! disturbance `-F_L/m`: the inner loop regulates the hydraulic force, which makes the rod
-//! soft against a varying load (a load the pressures carry reads as an acceleration the
-//! law fights). With `load_feedforward` the law takes `x3 = (A1 P1 - A2 P2 - F_L)/m` with
-//! `F_L` the bench's load cell ([`Measurement::load_force`]); weight, friction and the
-//! mass error stay with the integral or an observer. This is only right if the cell reads
+//! (`docs/paper.md`, "The paper, digested" 3, reads it so), and a load then enters as the
+//! `x2`-channel disturbance `-F_L/m`: the inner loop regulates the hydraulic force, which
+//! makes the rod soft against a varying load (a load the pressures carry reads as an
+//! acceleration the law fights). With `load_feedforward` the law takes
+//! `x3 = (A1 P1 - A2 P2 - F_L)/m` with `F_L` the bench's load cell
+//! ([`Measurement::load_force`]); weight, friction and the mass error stay with the
+//! integral or an observer. This is only right if the cell reads
 //! the external load: on `bench_cylinder` that is `load.cell = "load"` (a cell at the rod
 //! eye also carries the inertia of the mass beyond it, and then `x3` would lose most of
 //! the acceleration). `hil paper`'s cases put the cell at the load; docs/paper.md, "The

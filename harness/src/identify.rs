@@ -1,5 +1,6 @@
 //! Plant identification the way a bench engineer checks an emulation: excite, record, fit,
-//! and compare with the paper's identified transfer functions (paper.md section 8).
+//! and compare with the paper's identified transfer functions (`docs/paper.md`, "The
+//! paper, digested" 8).
 //!
 //! # Why open loop, at the plant's valve input
 //!
@@ -486,8 +487,9 @@ pub fn paper_g1() -> TransferFunction {
     TransferFunction::from_coefficients(22.21, 30.16, 355.3, false)
 }
 
-/// The paper's extending `G2` with its `3.1e7 s^2` read as `31.0 s^2` (paper.md section 8:
-/// almost surely a typesetting error; as printed it would be an overdamped system).
+/// The paper's extending `G2` with its `3.1e7 s^2` read as `31.0 s^2` (`docs/paper.md`,
+/// "The paper, digested" 8: almost surely a typesetting error; as printed it would be an
+/// overdamped system).
 pub fn paper_g2_corrected() -> TransferFunction {
     TransferFunction::from_coefficients(64238.96, 31.0, 44383.68, true)
 }

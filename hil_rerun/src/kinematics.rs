@@ -6,7 +6,7 @@
 //! parent link, its rod pin one of the joint's child link (how the excavator's URDF and the
 //! plant model them). With the pins at radii `r_p`, `r_c` from the joint axis, the angle
 //! `phi0` between them at `q = 0` and the axial offset `dx` (the plant's own formula,
-//! plant_models/src/excavator.rs):
+//! `plant_models/src/excavator/geometry.rs`):
 //!
 //! ```text
 //! l(q)^2 = dx^2 + r_p^2 + r_c^2 - 2 r_p r_c cos(q + phi0)

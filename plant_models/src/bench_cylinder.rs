@@ -3,7 +3,7 @@
 //! One 63/30/400 mm bucket cylinder, driven by the 3 Hz proportional valve through the
 //! 30 mA/V amplifier from a 15 MPa supply, pushing a lumped effective mass against its
 //! weight and a load force given by the scenario each step (Tao et al. 2025, Table 1 and
-//! section 5.1; `shared/paper.md` sections 2, 3 and 8).
+//! section 5.1; `docs/paper.md`, "The paper, digested" 2, 3 and 8).
 //!
 //! # Ports
 //!

@@ -1,4 +1,5 @@
-//! Linear stability of the paper's PID gains on the bench chain (paper.md sections 7, 8).
+//! Linear stability of the paper's PID gains on the bench chain (`docs/paper.md`, "The
+//! paper, digested" 7, 8).
 //!
 //! Loop: PID (with the derivative filter) -> amplifier 0.030 A/V -> valve
 //! `G1 = 22.21/(s^2 + 30.16 s + 355.3)` (m/A) -> cylinder `G2 = K/(s (s^2 + 31 s +

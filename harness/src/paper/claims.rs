@@ -10,8 +10,9 @@ use serde::Serialize;
 
 use super::{CASES, CONTENDERS, Case, Comparison, Entry, Metric};
 
-/// The paper's value (Tables 4 and 5, `docs/paper.md`, "The paper, digested", section 9) of a metric for a case
-/// and a controller (index into [`CONTENDERS`]); `None` where the paper gives none.
+/// The paper's value (Tables 4 and 5; `docs/paper.md`, "The paper, digested" 9) of a metric
+/// for a case and a controller (index into [`CONTENDERS`]); `None` where the paper gives
+/// none.
 pub fn paper_value(case: &Case, metric: Metric, contender: usize) -> Option<f64> {
     let row: [f64; 3] = match (case.step, case.key, metric) {
         (true, _, Metric::Mean) => [2.90, 2.63, 1.15],
