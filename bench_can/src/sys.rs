@@ -3,6 +3,12 @@
 use std::io;
 use std::time::Instant;
 
+/// This process's effective uid.
+pub fn euid() -> u32 {
+    // SAFETY: geteuid has no failure mode.
+    unsafe { libc::geteuid() }
+}
+
 /// Waits until one of `fds` is ready or `deadline` passes (`None`: for ever), with
 /// nanosecond resolution (`ppoll`; `poll`'s milliseconds are too coarse for a 2 ms
 /// control period). Returns the number of ready descriptors; `EINTR` counts as zero,

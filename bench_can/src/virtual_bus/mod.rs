@@ -5,8 +5,8 @@
 //! same bus as the plant. This bus serves there:
 //!
 //! * A **broker** ([`Host`]) owns a `SOCK_SEQPACKET` Unix socket at
-//!   `<dir>/<name>.sock`, where `<dir>` is private to the user (mode 0700, see
-//!   [`socket_dir`]). Any number of processes join it as [`Client`]s. A stale socket
+//!   `<dir>/<name>.sock`, where `<dir>` is private to the user (mode 0700, not a
+//!   symlink, checked before every use: see [`socket_dir`]). Any number of processes join it as [`Client`]s. A stale socket
 //!   left by a dead broker is detected (nobody answers) and replaced.
 //! * Frames travel in SocketCAN's `can_frame`/`canfd_frame` byte layout
 //!   ([`message`]), and are delivered to every *other* participant in the order the
@@ -39,52 +39,106 @@ mod client;
 pub mod message;
 mod seqpacket;
 
-use std::os::unix::fs::{MetadataExt, PermissionsExt};
-use std::path::PathBuf;
+use std::os::unix::fs::{DirBuilderExt, MetadataExt};
+use std::path::{Path, PathBuf};
 
 pub use broker::{BrokerEvent, BrokerThread, EventKind, Host, HostConfig};
 pub use client::Client;
 pub use message::Stats;
 
 use crate::error::OpenError;
+use crate::sys;
 
 /// Environment variable that overrides the socket directory.
 pub const DIR_ENV: &str = "HIL_VBUS_DIR";
 
 /// The directory holding the bus sockets: `$HIL_VBUS_DIR`, else
-/// `$XDG_RUNTIME_DIR/hil-vbus`, else `/tmp/hil-vbus-<uid>`. It is created with mode
-/// 0700 and refused if another user owns it or others may write to it: whoever can
-/// create sockets there could impersonate the plant.
+/// `$XDG_RUNTIME_DIR/hil-vbus` (when `$XDG_RUNTIME_DIR` is an absolute path to a
+/// directory of ours that nobody else may write to, as the XDG spec has it), else
+/// `$TMPDIR/hil-vbus-<uid>` (`/tmp/hil-vbus-<uid>`). It must pass
+/// [`ensure_private_dir`]: whoever can create sockets there could impersonate the plant.
 pub fn socket_dir() -> Result<PathBuf, OpenError> {
-    // SAFETY: geteuid has no failure mode.
-    let uid = unsafe { libc::geteuid() };
+    let uid = sys::euid();
     let dir = if let Some(d) = std::env::var_os(DIR_ENV) {
         PathBuf::from(d)
-    } else if let Some(x) = std::env::var_os("XDG_RUNTIME_DIR") {
-        PathBuf::from(x).join("hil-vbus")
+    } else if let Some(x) = runtime_dir(uid) {
+        x.join("hil-vbus")
     } else {
         std::env::temp_dir().join(format!("hil-vbus-{uid}"))
     };
+    ensure_private_dir(&dir)?;
+    Ok(dir)
+}
+
+/// `$XDG_RUNTIME_DIR` if it can be trusted: absolute, a directory, ours, not writable by
+/// group or others. (Under `sudo -E` it is the invoking user's: then not ours, and the
+/// sockets go to the temporary directory instead.)
+fn runtime_dir(uid: u32) -> Option<PathBuf> {
+    let x = PathBuf::from(std::env::var_os("XDG_RUNTIME_DIR")?);
+    let meta = std::fs::metadata(&x).ok()?;
+    (x.is_absolute() && meta.is_dir() && meta.uid() == uid && meta.mode() & 0o022 == 0).then_some(x)
+}
+
+/// Makes sure `dir` is a directory private to this user, creating it if need be, and
+/// refuses it otherwise: created with `mkdir(dir, 0700)` (its parents with the usual
+/// mode), then checked with `lstat` — not a symbolic link, a directory, owned by our
+/// effective uid, no access for group or others. Nothing is changed in a directory
+/// that fails: a symlink planted as `/tmp/hil-vbus-0` by another user must not make
+/// root chmod, or create sockets in, whatever it points to.
+///
+/// Why checking once is enough: to swap the directory for another after the check one
+/// must rename or remove it in its parent, which the sticky `/tmp` allows only its owner
+/// (us) and root, `$XDG_RUNTIME_DIR` (ours) only us; `$HIL_VBUS_DIR` is the user's
+/// choice, its parent should be as safe.
+pub fn ensure_private_dir(dir: &Path) -> Result<(), OpenError> {
     let bad = |what: String| OpenError::BadDirectory {
-        path: dir.clone(),
+        path: dir.to_path_buf(),
         what,
     };
-    std::fs::create_dir_all(&dir).map_err(|e| bad(format!("cannot create: {e}")))?;
-    let meta = std::fs::metadata(&dir).map_err(|e| bad(e.to_string()))?;
+    if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| {
+            bad(format!(
+                "cannot create its parent {}: {e}",
+                parent.display()
+            ))
+        })?;
+    }
+    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(bad(format!("cannot create: {e}"))),
+    }
+    let meta = std::fs::symlink_metadata(dir).map_err(|e| bad(e.to_string()))?;
+    let uid = sys::euid();
+    let remedy = "remove it (after looking at who made it and why) or set HIL_VBUS_DIR to a \
+                  private directory";
+    if meta.file_type().is_symlink() {
+        let to = std::fs::read_link(dir)
+            .map(|t| format!(" (to {})", t.display()))
+            .unwrap_or_default();
+        return Err(bad(format!(
+            "is a symbolic link{to}, owned by uid {}; refusing to follow it: {remedy}",
+            meta.uid()
+        )));
+    }
     if !meta.is_dir() {
-        return Err(bad("is not a directory".into()));
+        return Err(bad(format!("is not a directory: {remedy}")));
     }
     if meta.uid() != uid {
         return Err(bad(format!(
-            "owned by uid {}, not by us (uid {uid})",
+            "owned by uid {}, not by us (uid {uid}): {remedy}",
             meta.uid()
         )));
     }
     if meta.mode() & 0o077 != 0 {
-        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700))
-            .map_err(|e| bad(format!("cannot make it private (chmod 700): {e}")))?;
+        return Err(bad(format!(
+            "mode {:04o} lets group or others in (they could have planted sockets): check \
+             what is in it, then `chmod 700 {}`, or remove it",
+            meta.mode() & 0o7777,
+            dir.display()
+        )));
     }
-    Ok(dir)
+    Ok(())
 }
 
 /// The socket of bus `name`.

@@ -3,7 +3,9 @@
 use std::os::fd::AsRawFd;
 use std::time::{Duration, Instant};
 
-use bench_can::virtual_bus::{Client, Host, HostConfig, fresh_name, message, socket_path};
+use bench_can::virtual_bus::{
+    Client, Host, HostConfig, ensure_private_dir, fresh_name, message, socket_path,
+};
 use bench_can::{CanAnyFrame, CanBus, CanFilter, OpenError, frame};
 
 use crate::common::{served_bus, spawn_tool};
@@ -365,13 +367,36 @@ fn regression_sender_exiting_with_unread_data_keeps_its_last_frames() {
 fn socket_directory_is_private_to_the_user() {
     use std::os::unix::fs::{MetadataExt, PermissionsExt};
     let dir = bench_can::virtual_bus::socket_dir().unwrap();
-    // Loosen it; the next use makes it private again.
-    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
-    let dir = bench_can::virtual_bus::socket_dir().unwrap();
-    let meta = std::fs::metadata(&dir).unwrap();
-    assert_eq!(meta.mode() & 0o777, 0o700);
+    let meta = std::fs::symlink_metadata(&dir).unwrap();
+    assert!(meta.is_dir());
+    assert_eq!(meta.mode() & 0o077, 0);
     // SAFETY: geteuid cannot fail.
     assert_eq!(meta.uid(), unsafe { libc::geteuid() });
+
+    // Made where missing (parents too), 0700 whatever the umask allows others.
+    let tmp = tempfile::tempdir().unwrap();
+    let fresh = tmp.path().join("a/b/vbus");
+    ensure_private_dir(&fresh).unwrap();
+    assert_eq!(std::fs::metadata(&fresh).unwrap().mode() & 0o777, 0o700);
+    ensure_private_dir(&fresh).expect("and accepted as it is the next time");
+    // Refused, and left alone: open to others, a symlink to a private directory, a file.
+    let open = tmp.path().join("open");
+    std::fs::create_dir(&open).unwrap();
+    std::fs::set_permissions(&open, std::fs::Permissions::from_mode(0o750)).unwrap();
+    let e = ensure_private_dir(&open).unwrap_err().to_string();
+    assert!(e.contains("mode 0750 lets group or others in"), "{e}");
+    assert_eq!(std::fs::metadata(&open).unwrap().mode() & 0o777, 0o750);
+    let link = tmp.path().join("link");
+    std::os::unix::fs::symlink(&fresh, &link).unwrap();
+    let e = ensure_private_dir(&link).unwrap_err().to_string();
+    assert!(
+        e.contains("is a symbolic link") && e.contains("a/b/vbus"),
+        "{e}"
+    );
+    let file = tmp.path().join("file");
+    std::fs::write(&file, "").unwrap();
+    let e = ensure_private_dir(&file).unwrap_err().to_string();
+    assert!(e.contains("is not a directory"), "{e}");
 }
 
 /// What the client received: (id, data, timestamp) per frame.

@@ -53,8 +53,15 @@ pub struct Running {
 impl Running {
     /// Starts `hil ARGS`.
     pub fn spawn(args: &[&str]) -> Running {
-        let mut child = hil()
-            .args(args)
+        let mut cmd = hil();
+        cmd.args(args);
+        Running::start(cmd)
+    }
+
+    /// Starts `cmd` (a [`hil`] with arguments, and whatever environment or limits the
+    /// test gives it).
+    pub fn start(mut cmd: Command) -> Running {
+        let mut child = cmd
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())

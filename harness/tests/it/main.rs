@@ -1,6 +1,7 @@
 //! End-to-end tests of the `hil` binary: one test binary, one module per area.
 
 mod bus;
+mod bus_hardening;
 mod campaign;
 mod check;
 mod common;

@@ -1,0 +1,85 @@
+//! The virtual bus against a hostile or exhausted machine: a socket directory planted by
+//! another user, stale sockets of crashed brokers, a broker at its descriptor limit.
+
+use std::os::unix::fs::{MetadataExt, PermissionsExt};
+use std::path::Path;
+use std::process::Command;
+
+use crate::common::{Running, hil};
+
+/// `hil ARGS` whose socket directory is the default for `tmpdir` as `$TMPDIR`:
+/// `<tmpdir>/hil-vbus-<uid>` (no `$HIL_VBUS_DIR`, no `$XDG_RUNTIME_DIR`).
+fn hil_with_tmpdir(tmpdir: &Path, args: &[&str]) -> Command {
+    let mut cmd = hil();
+    cmd.args(args)
+        .env("TMPDIR", tmpdir)
+        .env_remove("HIL_VBUS_DIR")
+        .env_remove("XDG_RUNTIME_DIR");
+    cmd
+}
+
+/// `hil bus serve NAME` with that `$TMPDIR`, which must fail with exit 1: its stderr.
+fn serve_refused(tmpdir: &Path, name: &str) -> String {
+    let d = Running::start(hil_with_tmpdir(tmpdir, &["bus", "serve", name]))
+        .finish(std::time::Duration::from_secs(30));
+    d.assert_code(1);
+    d.stderr
+}
+
+/// Issue 7: another local user who creates `$TMPDIR/hil-vbus-<uid>` as a symlink to a
+/// directory of root's (here: of ours, which is the same when the tests run as root)
+/// made `hil bus serve` chmod that directory 0700 and create its socket there. Now the
+/// link is refused with a clear error (exit 1) and the directory is left as it was.
+#[test]
+fn regression_socket_dir_symlink_is_refused_not_followed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let victim = tmp.path().join("victim");
+    std::fs::create_dir(&victim).unwrap();
+    std::fs::set_permissions(&victim, std::fs::Permissions::from_mode(0o755)).unwrap();
+    // SAFETY: geteuid cannot fail.
+    let uid = unsafe { libc::geteuid() };
+    let link = tmp.path().join(format!("hil-vbus-{uid}"));
+    std::os::unix::fs::symlink(&victim, &link).unwrap();
+    let stderr = serve_refused(tmp.path(), "planted");
+    assert!(
+        stderr.contains(&format!("virtual bus directory {}", link.display()))
+            && stderr.contains("is a symbolic link")
+            && stderr.contains("refusing to follow it"),
+        "{stderr}"
+    );
+    let meta = std::fs::metadata(&victim).unwrap();
+    assert_eq!(meta.mode() & 0o777, 0o755, "the link's target was chmodded");
+    assert_eq!(
+        std::fs::read_dir(&victim).unwrap().count(),
+        0,
+        "a socket was created in the link's target"
+    );
+}
+
+/// The same directory made by another user (a real directory this time), or left open
+/// to others: refused, unchanged.
+#[test]
+fn socket_dir_of_another_user_or_open_to_others_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    // SAFETY: geteuid cannot fail.
+    let uid = unsafe { libc::geteuid() };
+    let dir = tmp.path().join(format!("hil-vbus-{uid}"));
+    std::fs::create_dir(&dir).unwrap();
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).unwrap();
+    let stderr = serve_refused(tmp.path(), "open");
+    assert!(
+        stderr.contains("mode 0777 lets group or others in"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::metadata(&dir).unwrap().mode() & 0o777, 0o777);
+    if uid == 0 {
+        // Root can give it away: owned by nobody now.
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).unwrap();
+        std::os::unix::fs::chown(&dir, Some(65534), None).unwrap();
+        let stderr = serve_refused(tmp.path(), "theirs");
+        assert!(
+            stderr.contains("owned by uid 65534, not by us (uid 0)"),
+            "{stderr}"
+        );
+    }
+}
