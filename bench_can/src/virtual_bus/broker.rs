@@ -23,7 +23,7 @@ use std::time::{Duration, Instant};
 use socket2::{SockAddr, Socket};
 
 use super::message::{self, MAX_MESSAGE, Message, Stats, Welcome};
-use super::seqpacket::{self, Recv};
+use super::seqpacket::{self, Probe, Recv};
 use crate::bus::{BusState, CanBus, Received, Timestamp};
 use crate::error::{BusError, OpenError};
 use crate::filter::{CanFilter, FilterSet};
@@ -230,17 +230,21 @@ impl Host {
             spec: spec.clone(),
             source: e,
         };
-        if path.exists() {
-            match seqpacket::connect(&path) {
-                Ok(_) => {
-                    return Err(OpenError::AlreadyServed {
-                        name: name.to_string(),
-                        path,
-                    });
-                }
-                // Nobody answers: a broker died and left its socket behind.
-                Err(_) => std::fs::remove_file(&path).map_err(io_err)?,
+        static CLEARED: std::sync::Once = std::sync::Once::new();
+        if let Some(dir) = path.parent() {
+            CLEARED.call_once(|| drop(super::remove_stale_sockets(dir)));
+        }
+        match seqpacket::probe(&path) {
+            Probe::Absent => {}
+            Probe::Listening => {
+                return Err(OpenError::AlreadyServed {
+                    name: name.to_string(),
+                    path,
+                });
             }
+            // Nobody answers: a broker died and left its socket behind.
+            Probe::Nobody => std::fs::remove_file(&path).map_err(io_err)?,
+            Probe::Failed(e) => return Err(io_err(e)),
         }
         let listener = seqpacket::new_socket().map_err(io_err)?;
         listener

@@ -7,7 +7,9 @@
 //! * A **broker** ([`Host`]) owns a `SOCK_SEQPACKET` Unix socket at
 //!   `<dir>/<name>.sock`, where `<dir>` is private to the user (mode 0700, not a
 //!   symlink, checked before every use: see [`socket_dir`]). Any number of processes join it as [`Client`]s. A stale socket
-//!   left by a dead broker is detected (nobody answers) and replaced.
+//!   left by a dead broker is detected (nobody answers) and replaced, and the first
+//!   broker of a process clears the directory of the stale sockets of dead processes'
+//!   fresh names ([`remove_stale_sockets`]).
 //! * Frames travel in SocketCAN's `can_frame`/`canfd_frame` byte layout
 //!   ([`message`]), and are delivered to every *other* participant in the order the
 //!   wire carries them, with SocketCAN semantics: per-participant filters applied in the
@@ -139,6 +141,63 @@ pub fn ensure_private_dir(dir: &Path) -> Result<(), OpenError> {
         )));
     }
     Ok(())
+}
+
+/// A socket file younger than this is never taken for stale: a broker binds its socket
+/// and listens on it a moment later, and in between nobody answers it either.
+const STALE_AFTER: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// Removes from `dir` the sockets of crashed brokers under [`fresh_name`]s and returns
+/// them: `hil run`'s `hil-run-<pid>-<n>.sock` of a run killed by SIGKILL or a power cut,
+/// which no later run reuses (a bus served under a name of its own is replaced when it is
+/// next served). Such a socket is removed only when all of these hold: the process
+/// `<pid>` is gone, the file is older than a few seconds, and a connect to it is refused
+/// (`ECONNREFUSED`: no listener). A live one answers otherwise (even one too busy to
+/// accept, its queue full) and is kept; live processes' buses are not even knocked on.
+/// [`Host::bind`] does this once per process.
+pub fn remove_stale_sockets(dir: &Path) -> Vec<PathBuf> {
+    use std::os::unix::fs::FileTypeExt;
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut removed = Vec::new();
+    for entry in entries.flatten() {
+        let path = entry.path();
+        let Some(pid) = fresh_name_pid(&path) else {
+            continue;
+        };
+        let Ok(meta) = std::fs::symlink_metadata(&path) else {
+            continue;
+        };
+        let old = meta
+            .modified()
+            .ok()
+            .and_then(|m| m.elapsed().ok())
+            .is_some_and(|age| age >= STALE_AFTER);
+        if meta.file_type().is_socket()
+            && old
+            && !sys::process_exists(pid)
+            && matches!(seqpacket::probe(&path), seqpacket::Probe::Nobody)
+            && std::fs::remove_file(&path).is_ok()
+        {
+            removed.push(path);
+        }
+    }
+    removed
+}
+
+/// The pid in a socket named by [`fresh_name`], `<prefix>-<pid>-<counter>.sock`.
+fn fresh_name_pid(path: &Path) -> Option<i32> {
+    if path.extension()? != "sock" {
+        return None;
+    }
+    let stem = path.file_stem()?.to_str()?;
+    let mut parts = stem.rsplitn(3, '-');
+    let (counter, pid, prefix) = (parts.next()?, parts.next()?, parts.next()?);
+    let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
+    (digits(counter) && !prefix.is_empty())
+        .then(|| pid.parse().ok().filter(|_| digits(pid)))
+        .flatten()
 }
 
 /// The socket of bus `name`.

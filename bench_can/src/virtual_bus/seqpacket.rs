@@ -94,3 +94,34 @@ pub fn grow_send_buffer(s: &Socket, bytes: usize) {
         let _ = s.set_send_buffer_size(bytes);
     }
 }
+
+/// Who answers at a socket path, asked without blocking and without joining.
+#[derive(Debug)]
+pub enum Probe {
+    /// A listener accepted the connection, or would but for its full queue.
+    Listening,
+    /// The connection was refused: nobody listens (a dead broker's socket).
+    Nobody,
+    /// There is nothing at the path.
+    Absent,
+    /// Something else went wrong.
+    Failed(io::Error),
+}
+
+/// Connects to `path` without blocking and hangs up at once (the broker sees a
+/// participant join and leave).
+pub fn probe(path: &Path) -> Probe {
+    let result = new_socket().and_then(|s| {
+        s.set_nonblocking(true)?;
+        s.connect(&SockAddr::unix(path)?)
+    });
+    match result {
+        Ok(()) => Probe::Listening,
+        Err(e) => match e.raw_os_error() {
+            Some(libc::EAGAIN) | Some(libc::EINPROGRESS) => Probe::Listening,
+            Some(libc::ECONNREFUSED) => Probe::Nobody,
+            Some(libc::ENOENT) => Probe::Absent,
+            _ => Probe::Failed(e),
+        },
+    }
+}

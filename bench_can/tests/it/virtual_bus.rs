@@ -194,6 +194,63 @@ fn stale_socket_of_a_dead_broker_is_replaced() {
     assert!(!path.exists(), "a broker removes its socket when it stops");
 }
 
+/// A listening `SOCK_SEQPACKET` socket bound at `path`.
+fn listener_at(path: &std::path::Path) -> socket2::Socket {
+    let s = socket2::Socket::new(socket2::Domain::UNIX, socket2::Type::SEQPACKET, None).unwrap();
+    s.bind(&socket2::SockAddr::unix(path).unwrap()).unwrap();
+    s.listen(1).unwrap();
+    s
+}
+
+/// Sets the modification time of `path` (not following a link) a minute back.
+fn age(path: &std::path::Path) {
+    let ok = std::process::Command::new("touch")
+        .args(["-h", "-d", "1 minute ago"])
+        .arg(path)
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(ok, "touch -h {}", path.display());
+}
+
+/// Item 10: the sockets of crashed brokers (`hil-run-<pid>-<n>.sock`, never reused) piled
+/// up. Now those of dead processes that nobody listens on are removed; a live one (even
+/// under a dead pid), one of a live process, one just made (its broker may be between
+/// bind and listen), a bus of its own name and anything not a socket are kept.
+#[test]
+fn regression_stale_sockets_are_removed_and_live_ones_kept() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    // No process has a pid beyond pid_max (at most 2^22).
+    let dead = 999_999_999;
+    let at = |name: String| dir.join(name);
+    let stale = at(format!("hil-run-{dead}-0.sock"));
+    let young = at(format!("hil-run-{dead}-1.sock"));
+    let ours = at(format!("hil-run-{}-0.sock", std::process::id()));
+    let named = at("bench.sock".into());
+    let live = at(format!("hil-run-{}-0.sock", dead - 1));
+    for p in [&stale, &young, &ours, &named] {
+        drop(listener_at(p));
+    }
+    let _listening = listener_at(&live);
+    let file = at(format!("notes-{dead}-0.sock"));
+    std::fs::write(&file, "").unwrap();
+    for p in [&stale, &ours, &named, &live, &file] {
+        age(p);
+    }
+    assert_eq!(
+        bench_can::virtual_bus::remove_stale_sockets(dir),
+        [stale.clone()]
+    );
+    assert!(!stale.exists());
+    for kept in [&young, &ours, &named, &live, &file] {
+        assert!(kept.exists(), "{} removed", kept.display());
+    }
+    socket2::Socket::new(socket2::Domain::UNIX, socket2::Type::SEQPACKET, None)
+        .unwrap()
+        .connect(&socket2::SockAddr::unix(&live).unwrap())
+        .expect("the live socket still answers");
+}
+
 #[test]
 fn garbage_on_the_socket_is_refused_with_a_reason_and_the_bus_goes_on() {
     let (_broker, name) = served_bus("junk");

@@ -83,3 +83,47 @@ fn socket_dir_of_another_user_or_open_to_others_is_refused() {
         );
     }
 }
+
+/// Item 10, end to end: the first broker of a process (here `hil bus serve`) clears the
+/// socket directory of the sockets that crashed brokers left, and keeps a live one.
+#[test]
+fn regression_stale_hil_run_sockets_are_removed_at_start() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("vbus");
+    bench_can::virtual_bus::ensure_private_dir(&dir).unwrap();
+    let serve = |name: &str| {
+        let mut cmd = hil();
+        cmd.args(["bus", "serve", name]).env("HIL_VBUS_DIR", &dir);
+        let mut p = Running::start(cmd);
+        p.wait_stderr(&format!("serving virtual:{name}"), T);
+        p
+    };
+    // Pids beyond pid_max (at most 2^22): both owners are gone, as far as names tell.
+    let live = serve("hil-run-999999998-0");
+    let crashed = serve("hil-run-999999999-0");
+    crashed.signal(libc::SIGKILL);
+    crashed.finish(T);
+    let live_sock = dir.join("hil-run-999999998-0.sock");
+    let crashed_sock = dir.join("hil-run-999999999-0.sock");
+    assert!(crashed_sock.exists(), "SIGKILL leaves the socket behind");
+    // A minute old, both (`-h`: the socket itself): no broker takes that long from bind
+    // to listen.
+    let touched = Command::new("touch")
+        .args(["-h", "-d", "1 minute ago"])
+        .args([&live_sock, &crashed_sock])
+        .status()
+        .unwrap();
+    assert!(touched.success());
+    let clears = serve("clears");
+    assert!(
+        !crashed_sock.exists(),
+        "the crashed broker's socket is left"
+    );
+    assert!(live_sock.exists(), "the live socket was removed");
+    for p in [clears, live] {
+        p.signal(libc::SIGTERM);
+        p.finish(T).assert_code(0);
+    }
+}
+
+const T: std::time::Duration = std::time::Duration::from_secs(20);
