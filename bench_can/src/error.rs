@@ -94,6 +94,14 @@ pub enum OpenError {
         /// What is wrong.
         what: String,
     },
+    /// This process has no file descriptor left for the bus's socket.
+    #[error("bus '{spec}': cannot open it: {what}")]
+    NoDescriptors {
+        /// The string given.
+        spec: String,
+        /// What happened and the limit.
+        what: String,
+    },
     /// The handshake with the broker failed.
     #[error("bus '{spec}': broker handshake failed: {what}")]
     Handshake {
@@ -143,6 +151,28 @@ pub enum BusError {
         bus: String,
         /// Why.
         what: String,
+    },
+    /// The broker turned this participant or one of its messages away (its
+    /// `Error` message: e.g. it has no file descriptor left for a newcomer).
+    #[error("bus '{bus}': the broker refused: {what}")]
+    Refused {
+        /// The bus.
+        bus: String,
+        /// The broker's words.
+        what: String,
+    },
+    /// The broker did not answer a request in time.
+    #[error(
+        "bus '{bus}': the broker did not answer {what} within {waited:?}: is it stuck, or \
+         overloaded? (its log may say)"
+    )]
+    NoReply {
+        /// The bus.
+        bus: String,
+        /// The request.
+        what: String,
+        /// How long we waited.
+        waited: std::time::Duration,
     },
     /// Bytes from the other end are not a valid message.
     #[error("bus '{bus}': malformed message from the broker: {what}")]

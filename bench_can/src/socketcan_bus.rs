@@ -43,6 +43,10 @@ fn map_open_error(spec: &str, iface: &str, e: io::Error) -> OpenError {
             spec: spec.to_string(),
             iface: iface.to_string(),
         },
+        _ if crate::sys::out_of_descriptors(&e) => OpenError::NoDescriptors {
+            spec: spec.to_string(),
+            what: crate::sys::out_of_descriptors_text("this process", &e),
+        },
         _ => OpenError::Io {
             spec: spec.to_string(),
             source: e,

@@ -3,6 +3,59 @@
 use std::io;
 use std::time::Instant;
 
+/// Whether `e` is running out of file descriptors: this process's (`EMFILE`, its
+/// `RLIMIT_NOFILE`) or the system's (`ENFILE`).
+pub fn out_of_descriptors(e: &io::Error) -> bool {
+    matches!(e.raw_os_error(), Some(libc::EMFILE) | Some(libc::ENFILE))
+}
+
+/// This process's limit of open files (soft `RLIMIT_NOFILE`), if it has one.
+pub fn descriptor_limit() -> Option<u64> {
+    let mut r = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes one rlimit.
+    let ok = unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut r) } == 0;
+    (ok && r.rlim_cur != libc::RLIM_INFINITY).then_some(r.rlim_cur as u64)
+}
+
+/// What to say when `who` has run out of file descriptors (`e`), naming the limit.
+pub fn out_of_descriptors_text(who: &str, e: &io::Error) -> String {
+    let limit = match descriptor_limit() {
+        Some(n) => format!("its limit, RLIMIT_NOFILE, is {n} open files"),
+        None => "RLIMIT_NOFILE is unlimited: the system's table is full".into(),
+    };
+    format!(
+        "{who} has no file descriptor left ({e}; {limit}): raise the limit where it runs \
+         (`ulimit -n`), or have fewer clients at once"
+    )
+}
+
+/// One file descriptor held back for the moment a server runs out of them: then a
+/// listener stays readable for ever (`accept` fails with `EMFILE` and the newcomer
+/// waits in the queue), so a poll loop spins and the newcomer waits without a word.
+/// Lending the reserve lets the server accept the newcomer, tell it why it is turned
+/// away and hang up, which empties the queue.
+pub struct DescriptorReserve(Option<std::fs::File>);
+
+impl DescriptorReserve {
+    /// Takes the reserve descriptor (of `/dev/null`).
+    pub fn new() -> Self {
+        DescriptorReserve(std::fs::File::open("/dev/null").ok())
+    }
+
+    /// Frees the reserve, runs `f` (which may take one descriptor, and must give it back
+    /// before it returns), and takes the reserve again. `None` when there was no reserve
+    /// to free (it could not be taken back last time).
+    pub fn lend<T>(&mut self, f: impl FnOnce() -> T) -> Option<T> {
+        drop(self.0.take()?);
+        let r = f();
+        *self = DescriptorReserve::new();
+        Some(r)
+    }
+}
+
 /// Whether process `pid` exists (ours or another user's).
 pub fn process_exists(pid: i32) -> bool {
     // SAFETY: signal 0 only checks for existence and permission.

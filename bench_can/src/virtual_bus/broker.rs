@@ -85,6 +85,9 @@ pub enum EventKind {
     Malformed,
     /// Frames were dropped because a participant did not read.
     Overflow,
+    /// A newcomer was turned away (told why, and hung up on): the broker had no file
+    /// descriptor left for it. Its participant number is 0.
+    Refused,
 }
 
 /// One broker event.
@@ -215,7 +218,15 @@ pub struct Host {
     rx: Vec<u8>,
     /// The poll set of [`Host::service`], kept to be reused.
     fds: Vec<libc::pollfd>,
+    /// Lent to accept a newcomer only to refuse it, when out of descriptors.
+    reserve: sys::DescriptorReserve,
+    /// Out of descriptors without a reserve: the listener is left alone until then
+    /// (a readable listener that cannot be accepted from would make `poll` spin).
+    accept_paused_until: Option<Instant>,
 }
+
+/// How long the listener rests when a newcomer can be neither accepted nor refused.
+const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
 
 /// Most events kept; later ones are counted in the last.
 const MAX_EVENTS: usize = 10_000;
@@ -284,6 +295,8 @@ impl Host {
             enc_own: Vec::with_capacity(MAX_MESSAGE),
             rx: vec![0u8; MAX_MESSAGE + 1],
             fds: Vec::new(),
+            reserve: sys::DescriptorReserve::new(),
+            accept_paused_until: None,
         })
     }
 
@@ -541,8 +554,37 @@ impl Host {
                     self.event(id, EventKind::Joined, String::new());
                 }
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) if sys::out_of_descriptors(&e) => {
+                    if !self.refuse_newcomer(&e) {
+                        self.accept_paused_until = Some(Instant::now() + ACCEPT_BACKOFF);
+                        break;
+                    }
+                }
                 Err(_) => break,
             }
+        }
+    }
+
+    /// Out of descriptors (`e`) with a newcomer waiting: accepts it with the reserve
+    /// descriptor, tells it why it cannot join ([`Message::Error`], which its
+    /// [`super::Client`] reports as [`BusError::Refused`]) and hangs up. Whether it was
+    /// refused (false: no reserve, or still no descriptor).
+    fn refuse_newcomer(&mut self, e: &io::Error) -> bool {
+        let what = sys::out_of_descriptors_text(&format!("the broker of {}", self.spec), e);
+        let mut bytes = Vec::new();
+        message::encode(&Message::Error(what.clone()), &mut bytes);
+        let listener = &self.listener;
+        // The accepted socket is closed inside: the reserve is taken back after.
+        let refused = self.reserve.lend(|| {
+            let (sock, _) = listener.accept()?;
+            seqpacket::send(sock.as_raw_fd(), &bytes, true)
+        });
+        match refused {
+            Some(Ok(_)) => {
+                self.event(0, EventKind::Refused, what);
+                true
+            }
+            _ => false,
         }
     }
 
@@ -574,11 +616,23 @@ impl Host {
         deadline: Option<Instant>,
     ) -> io::Result<()> {
         fds.clear();
+        let paused = self.accept_paused_until.filter(|&t| t > Instant::now());
+        self.accept_paused_until = paused;
         fds.push(libc::pollfd {
-            fd: self.listener.as_raw_fd(),
+            // A negative fd is left out of the poll.
+            fd: if paused.is_some() {
+                -1
+            } else {
+                self.listener.as_raw_fd()
+            },
             events: libc::POLLIN,
             revents: 0,
         });
+        // Wake up to try the listener again.
+        let deadline = match (deadline, paused) {
+            (Some(d), Some(p)) => Some(d.min(p)),
+            (d, p) => d.or(p),
+        };
         for p in &self.participants {
             let mut events = libc::POLLIN;
             if !p.backlog.is_empty() {

@@ -67,6 +67,10 @@ impl Client {
                 name: name.to_string(),
                 path: path.clone(),
             },
+            _ if sys::out_of_descriptors(&e) => OpenError::NoDescriptors {
+                spec: spec.clone(),
+                what: sys::out_of_descriptors_text("this process", &e),
+            },
             _ => OpenError::Io {
                 spec: spec.clone(),
                 source: e,
@@ -112,7 +116,22 @@ impl Client {
         message::encode(msg, &mut self.enc);
         match seqpacket::send(self.sock.as_raw_fd(), &self.enc, false) {
             Ok(_) => Ok(()),
-            Err(e) => Err(self.io(e)),
+            Err(e) => Err(self.refusal().unwrap_or_else(|| self.io(e))),
+        }
+    }
+
+    /// The broker's refusal, if it hung up on us after one ([`Message::Error`] first in
+    /// the queue, left there): a participant that only sends learns why, too.
+    fn refusal(&mut self) -> Option<BusError> {
+        match seqpacket::peek(self.sock.as_raw_fd(), &mut self.rx) {
+            Ok(Recv::Record(n)) if n <= MAX_MESSAGE => match message::decode(&self.rx[..n]) {
+                Ok(Message::Error(what)) => Some(BusError::Refused {
+                    bus: self.spec.clone(),
+                    what,
+                }),
+                _ => None,
+            },
+            _ => None,
         }
     }
 
@@ -220,9 +239,10 @@ impl Client {
                     }
                 }
                 None => {
-                    return Err(BusError::Protocol {
+                    return Err(BusError::NoReply {
                         bus: self.spec.clone(),
-                        what: "no statistics reply".into(),
+                        what: "a statistics request".into(),
+                        waited: REPLY_TIMEOUT,
                     });
                 }
             }
@@ -243,9 +263,9 @@ impl Client {
                 timestamp: Timestamp(timestamp),
                 own,
             })),
-            Message::Error(e) => Err(BusError::Protocol {
+            Message::Error(what) => Err(BusError::Refused {
                 bus: self.spec.clone(),
-                what: format!("broker refused: {e}"),
+                what,
             }),
             Message::Welcome(w) => {
                 self.welcome(w);

@@ -54,7 +54,16 @@ pub fn send(fd: RawFd, bytes: &[u8], nonblocking: bool) -> io::Result<bool> {
 
 /// Receives one record into `buf`.
 pub fn recv(fd: RawFd, buf: &mut [u8], nonblocking: bool) -> io::Result<Recv> {
-    let flags = libc::MSG_TRUNC | if nonblocking { libc::MSG_DONTWAIT } else { 0 };
+    recv_flags(fd, buf, if nonblocking { libc::MSG_DONTWAIT } else { 0 })
+}
+
+/// Copies the next record into `buf` without taking it off the queue, without waiting.
+pub fn peek(fd: RawFd, buf: &mut [u8]) -> io::Result<Recv> {
+    recv_flags(fd, buf, libc::MSG_DONTWAIT | libc::MSG_PEEK)
+}
+
+fn recv_flags(fd: RawFd, buf: &mut [u8], flags: libc::c_int) -> io::Result<Recv> {
+    let flags = libc::MSG_TRUNC | flags;
     loop {
         // SAFETY: the buffer is valid for `buf.len()` bytes.
         let n = unsafe { libc::recv(fd, buf.as_mut_ptr().cast(), buf.len(), flags) };

@@ -680,13 +680,13 @@ fn a_client_takes_unasked_messages_the_same_way_in_recv_and_stats() {
     let e = client.recv_timeout(Duration::from_secs(1)).unwrap_err();
     assert_eq!(
         e.to_string(),
-        format!("bus 'virtual:{name}': malformed message from the broker: broker refused: not now")
+        format!("bus 'virtual:{name}': the broker refused: not now")
     );
     send(message::Message::Error("nor now".into()));
     let e = client.stats().unwrap_err();
     assert_eq!(
         e.to_string(),
-        format!("bus 'virtual:{name}': malformed message from the broker: broker refused: nor now")
+        format!("bus 'virtual:{name}': the broker refused: nor now")
     );
     drop(broker);
     let _ = std::fs::remove_file(&path);

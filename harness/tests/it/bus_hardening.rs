@@ -2,8 +2,13 @@
 //! another user, stale sockets of crashed brokers, a broker at its descriptor limit.
 
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
+use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::Command;
+use std::time::{Duration, Instant};
+
+use bench_can::virtual_bus::{Client, fresh_name};
+use bench_can::{BusError, CanBus};
 
 use crate::common::{Running, hil};
 
@@ -21,7 +26,7 @@ fn hil_with_tmpdir(tmpdir: &Path, args: &[&str]) -> Command {
 /// `hil bus serve NAME` with that `$TMPDIR`, which must fail with exit 1: its stderr.
 fn serve_refused(tmpdir: &Path, name: &str) -> String {
     let d = Running::start(hil_with_tmpdir(tmpdir, &["bus", "serve", name]))
-        .finish(std::time::Duration::from_secs(30));
+        .finish(Duration::from_secs(30));
     d.assert_code(1);
     d.stderr
 }
@@ -126,4 +131,100 @@ fn regression_stale_hil_run_sockets_are_removed_at_start() {
     }
 }
 
-const T: std::time::Duration = std::time::Duration::from_secs(20);
+const T: std::time::Duration = Duration::from_secs(20);
+
+/// `cmd` with `RLIMIT_NOFILE` set to `n` in the child (never in the test process).
+pub fn with_descriptor_limit(cmd: &mut Command, n: u64) {
+    // SAFETY: setrlimit is async-signal-safe; nothing else runs between fork and exec.
+    unsafe {
+        cmd.pre_exec(move || {
+            let r = libc::rlimit {
+                rlim_cur: n as libc::rlim_t,
+                rlim_max: n as libc::rlim_t,
+            };
+            if libc::setrlimit(libc::RLIMIT_NOFILE, &r) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+}
+
+/// CPU time (user + system) process `pid` has used so far.
+fn cpu_time(pid: u32) -> Duration {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    // Fields after the command's closing parenthesis: state is the 3rd, utime the 14th.
+    let rest = &stat[stat.rfind(')').unwrap() + 2..];
+    let f: Vec<u64> = rest
+        .split(' ')
+        .skip(11)
+        .take(2)
+        .map(|v| v.parse().unwrap())
+        .collect();
+    // SAFETY: sysconf has no failure mode for _SC_CLK_TCK.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    Duration::from_secs_f64((f[0] + f[1]) as f64 / hz)
+}
+
+/// Joins bus `name` and waits until the broker has taken us in (or refused us).
+fn join(name: &str) -> Result<Client, BusError> {
+    let mut c = Client::connect(name).expect("the kernel queues the connection");
+    c.set_recv_own(false).map(|()| c)
+}
+
+/// Issue 6: a broker at its descriptor limit spun on its listener (2.6 s of CPU in 3 s)
+/// and left the newcomer waiting for "no statistics reply", reported as a malformed
+/// message. Now the newcomer is told, naming the limit, and the broker rests and serves on.
+#[test]
+fn regression_broker_at_its_descriptor_limit_refuses_clearly_without_spinning() {
+    let name = fresh_name("fdlimit");
+    let mut cmd = hil();
+    cmd.args(["bus", "serve", &name]);
+    with_descriptor_limit(&mut cmd, 16);
+    let mut server = Running::start(cmd);
+    server.wait_stderr("serving virtual:", T);
+    let mut joined = Vec::new();
+    let refusal = loop {
+        assert!(joined.len() < 16, "16 participants and no refusal");
+        match join(&name) {
+            Ok(c) => joined.push(c),
+            Err(e) => break e,
+        }
+    };
+    let text = refusal.to_string();
+    assert!(matches!(refusal, BusError::Refused { .. }), "{text}");
+    assert!(
+        text.contains("has no file descriptor left")
+            && text.contains("RLIMIT_NOFILE, is 16 open files")
+            && text.contains("ulimit -n"),
+        "{text}"
+    );
+    assert!(joined.len() >= 2, "only {} joined", joined.len());
+    // A newcomer waiting, and the broker does not spin.
+    let waiting = Client::connect(&name).unwrap();
+    let cpu = cpu_time(server.pid());
+    std::thread::sleep(Duration::from_secs(1));
+    let used = cpu_time(server.pid()) - cpu;
+    assert!(used < Duration::from_millis(300), "{used:?} of CPU in 1 s");
+    drop(waiting);
+    // The others are served on.
+    let f = bench_can::frame::build(0x123, &[1, 2], false, 0).unwrap();
+    joined[0].send(&f).unwrap();
+    let got = joined[1].recv_timeout(T).unwrap().expect("a frame");
+    assert_eq!(got.frame, f);
+    // And a newcomer gets in once a participant has left.
+    drop(joined.pop());
+    let deadline = Instant::now() + T;
+    while let Err(e) = join(&name) {
+        assert!(Instant::now() < deadline, "never let in again: {e}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    server.signal(libc::SIGTERM);
+    let d = server.finish(T);
+    d.assert_code(0);
+    assert!(
+        d.stderr.contains("refused: the broker of virtual:"),
+        "{}",
+        d.stderr
+    );
+}

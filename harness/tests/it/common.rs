@@ -113,6 +113,11 @@ impl Running {
         }
     }
 
+    /// Its pid.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// Sends a signal (SIGTERM, SIGINT) to this process only.
     pub fn signal(&self, sig: i32) {
         // SAFETY: kill(2) on our own child's pid.

@@ -35,6 +35,7 @@ fn describe(kind: &EventKind) -> &'static str {
         EventKind::Left => "left",
         EventKind::Malformed => "sent a malformed message",
         EventKind::Overflow => "is not reading",
+        EventKind::Refused => "(a newcomer) refused:",
     }
 }
 
