@@ -95,7 +95,7 @@ pub enum OpenError {
         what: String,
     },
     /// This process has no file descriptor left for the bus's socket.
-    #[error("bus '{spec}': cannot open it: {what}")]
+    #[error("bus '{spec}': {what}")]
     NoDescriptors {
         /// The string given.
         spec: String,

@@ -28,6 +28,14 @@
 //! blocked for [`ServerConfig::write_timeout`]. None of it stops the server or the
 //! other clients.
 //!
+//! Limits: at most [`ServerConfig::max_clients`] clients at once (64 by default; one
+//! more is answered `< error too many clients ... >` and disconnected), and a client
+//! that has not opened the channel within [`ServerConfig::idle_timeout`] (10 s) of
+//! connecting is disconnected. A server (or the bus's broker) out of file descriptors
+//! turns the one newcomer away with an `< error ... >` naming the limit and serves the
+//! others on: it holds a descriptor in reserve to accept the newcomer with, rather than
+//! spin on a listener it cannot accept from.
+//!
 //! One compatibility measure: python-can's client reads the `< ok >` of `< rawmode >`
 //! with a single `recv` and compares it with `"< ok >"`, so frames written right behind
 //! it in the same TCP segment make its constructor fail. Frames are therefore held back

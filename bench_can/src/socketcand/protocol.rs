@@ -110,7 +110,8 @@ pub fn error_element(text: &str) -> String {
             c if c.is_ascii_graphic() || c == ' ' => c,
             _ => '?',
         })
-        .take(200)
+        // Whole within the 256 bytes python-can reads its handshake answers with.
+        .take(240)
         .collect();
     format!("< error {clean} >")
 }

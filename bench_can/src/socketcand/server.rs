@@ -15,6 +15,7 @@ use super::protocol::{self, Command, ECHO, Framer, HI, OK, Piece};
 use crate::bus::CanBus;
 use crate::error::{BusError, OpenError};
 use crate::frame::CanAnyFrame;
+use crate::sys;
 
 /// Opens one participant on the served bus; called twice per client (see the module
 /// documentation), e.g. `Arc::new(|| bench_can::open("virtual:bench"))`.
@@ -42,15 +43,27 @@ pub struct ServerConfig {
     pub rawmode_settle: Duration,
     /// A client whose socket accepts nothing for this long is disconnected.
     pub write_timeout: Duration,
+    /// Clients served at once; one more is answered `< error too many clients ... >`
+    /// and disconnected. Each costs two threads, two bus participants and five file
+    /// descriptors.
+    pub max_clients: usize,
+    /// The idle timeout: a client that has not opened the channel this long after it
+    /// connected is disconnected (it holds a connection, a thread and descriptors, and
+    /// serves no one). Once the channel is open, only [`ServerConfig::write_timeout`]
+    /// applies: a client in raw mode may listen without a word for as long as it likes.
+    pub idle_timeout: Duration,
 }
 
 impl ServerConfig {
-    /// Defaults for a channel name: 50 ms settle, 2 s write timeout.
+    /// Defaults for a channel name: 50 ms settle, 2 s write timeout, 64 clients at once,
+    /// 10 s to open the channel.
     pub fn new(channel: impl Into<String>) -> Self {
         ServerConfig {
             channel: channel.into(),
             rawmode_settle: Duration::from_millis(50),
             write_timeout: Duration::from_secs(2),
+            max_clients: 64,
+            idle_timeout: Duration::from_secs(10),
         }
     }
 }
@@ -102,8 +115,13 @@ pub enum EventKind {
     BcmMode,
     /// It sent something that is not a valid command; answered with `< error ... >`.
     Malformed,
-    /// It asked for a channel this server does not serve; disconnected.
+    /// It was turned away, told why, and disconnected: it asked for a channel this
+    /// server does not serve, or came when [`ServerConfig::max_clients`] were
+    /// connected, or there was no file descriptor or thread left to serve it, or the
+    /// bus's broker refused it (it had none left either). The server serves on.
     Refused,
+    /// It did not open the channel within [`ServerConfig::idle_timeout`]; disconnected.
+    Idle,
     /// A frame it sent could not be transmitted.
     SendFailed,
     /// The bus failed under it (e.g. the broker stopped); disconnected.
@@ -123,6 +141,7 @@ impl std::fmt::Display for EventKind {
             EventKind::BcmMode => "bcm mode",
             EventKind::Malformed => "malformed",
             EventKind::Refused => "refused",
+            EventKind::Idle => "idle",
             EventKind::SendFailed => "send failed",
             EventKind::BusError => "bus error",
             EventKind::NotReading => "not reading",
@@ -170,6 +189,9 @@ pub struct ServerStats {
     /// Frames lost: held frames beyond the hold limit, frames of clients disconnected
     /// for not reading.
     pub dropped: u64,
+    /// Clients turned away ([`EventKind::Refused`]): a channel not served, over the
+    /// connection cap, no descriptor or thread left for them, the broker refused them.
+    pub refused: u64,
 }
 
 #[derive(Default)]
@@ -180,6 +202,7 @@ struct Counters {
     frames_to_clients: AtomicU64,
     malformed: AtomicU64,
     dropped: AtomicU64,
+    refused: AtomicU64,
 }
 
 impl Counters {
@@ -192,6 +215,7 @@ impl Counters {
             frames_to_clients: g(&self.frames_to_clients),
             malformed: g(&self.malformed),
             dropped: g(&self.dropped),
+            refused: g(&self.refused),
         }
     }
     fn add(a: &AtomicU64, n: u64) {
@@ -280,7 +304,21 @@ impl Server {
     ) {
         let mut sessions: Vec<(JoinHandle<()>, TcpStream)> = Vec::new();
         let config = Arc::new(self.config);
+        let mut reserve = sys::DescriptorReserve::new();
         let mut next = 0u64;
+        // Turns a client away before its session begins: told why, disconnected.
+        let refuse = |stream: &TcpStream, client: u64, peer: SocketAddr, what: String| {
+            let _ = stream.set_nonblocking(true);
+            let _ = (&*stream).write_all(protocol::error_element(&what).as_bytes());
+            let _ = stream.shutdown(Shutdown::Both);
+            Counters::add(&counters.refused, 1);
+            events(Event {
+                client,
+                peer,
+                kind: EventKind::Refused,
+                detail: what,
+            });
+        };
         while !stop.load(Ordering::Relaxed) {
             sessions.retain(|(h, _)| !h.is_finished());
             let mut pfd = libc::pollfd {
@@ -295,11 +333,39 @@ impl Server {
             }
             let (stream, peer) = match self.listener.accept() {
                 Ok(s) => s,
+                Err(e) if sys::out_of_descriptors(&e) => {
+                    // The newcomer stays queued, the listener readable: take it with the
+                    // reserve descriptor to tell it why, or rest rather than spin.
+                    let what = sys::out_of_descriptors_text("this socketcand server", &e);
+                    let listener = &self.listener;
+                    let refused = reserve.lend(|| {
+                        listener.accept().map(|(stream, peer)| {
+                            next += 1;
+                            refuse(&stream, next, peer, what);
+                        })
+                    });
+                    if !matches!(refused, Some(Ok(()))) {
+                        std::thread::sleep(POLL);
+                    }
+                    continue;
+                }
                 Err(_) => continue, // e.g. ECONNABORTED: the client gave up already
             };
             next += 1;
-            let Ok(handle) = stream.try_clone() else {
+            if sessions.len() >= config.max_clients {
+                let what = format!(
+                    "too many clients: this server serves at most {} at once",
+                    config.max_clients
+                );
+                refuse(&stream, next, peer, what);
                 continue;
+            }
+            let handle = match stream.try_clone() {
+                Ok(h) => h,
+                Err(e) => {
+                    refuse(&stream, next, peer, no_room(&e));
+                    continue;
+                }
             };
             Counters::add(&counters.clients, 1);
             let session = Session {
@@ -315,12 +381,7 @@ impl Server {
                 .spawn(move || session.run(stream))
             {
                 Ok(h) => sessions.push((h, handle)),
-                Err(e) => events(Event {
-                    client: next,
-                    peer,
-                    kind: EventKind::Disconnected,
-                    detail: format!("no thread for it: {e}"),
-                }),
+                Err(e) => refuse(&handle, next, peer, format!("no thread to serve it: {e}")),
             }
         }
         for (_, s) in &sessions {
@@ -329,6 +390,15 @@ impl Server {
         for (h, _) in sessions {
             let _ = h.join();
         }
+    }
+}
+
+/// Why a client cannot be served for lack of something (a descriptor, most likely).
+fn no_room(e: &io::Error) -> String {
+    if sys::out_of_descriptors(e) {
+        sys::out_of_descriptors_text("this socketcand server", e)
+    } else {
+        format!("cannot serve it: {e}")
     }
 }
 
@@ -467,6 +537,9 @@ enum Next {
 
 impl Session {
     fn event(&self, kind: EventKind, detail: impl Into<String>) {
+        if kind == EventKind::Refused {
+            Counters::add(&self.counters.refused, 1);
+        }
         (self.events)(Event {
             client: self.client,
             peer: self.peer,
@@ -482,7 +555,9 @@ impl Session {
         let mut reader = match stream.try_clone() {
             Ok(r) => r,
             Err(e) => {
-                self.event(EventKind::Disconnected, format!("cannot serve it: {e}"));
+                let what = no_room(&e);
+                let _ = (&stream).write_all(protocol::error_element(&what).as_bytes());
+                self.event(EventKind::Refused, what);
                 self.counters.connected.fetch_sub(1, Ordering::Relaxed);
                 return;
             }
@@ -527,7 +602,21 @@ impl Session {
     ) -> String {
         let mut framer = Framer::new();
         let mut buf = [0u8; 4096];
+        let open_by = Instant::now() + self.config.idle_timeout;
+        let mut waiting_for_open = true;
         loop {
+            if waiting_for_open {
+                if shared.out().mode != Mode::NoBus {
+                    waiting_for_open = false;
+                    let _ = reader.set_read_timeout(None);
+                } else {
+                    let left = open_by.saturating_duration_since(Instant::now());
+                    if left.is_zero() {
+                        return self.idle(shared);
+                    }
+                    let _ = reader.set_read_timeout(Some(left));
+                }
+            }
             let n = match reader.read(&mut buf) {
                 Ok(0) => {
                     return match framer.pending() {
@@ -540,7 +629,16 @@ impl Session {
                     };
                 }
                 Ok(n) => n,
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        io::ErrorKind::Interrupted
+                            | io::ErrorKind::WouldBlock
+                            | io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    continue; // the idle check above decides
+                }
                 Err(_) if shared.closed.load(Ordering::Relaxed) => {
                     return String::new(); // closed by us: the event was sent
                 }
@@ -600,6 +698,18 @@ impl Session {
         }
     }
 
+    /// The idle timeout: the channel was not opened in time.
+    fn idle(&self, shared: &Shared) -> String {
+        let what = format!(
+            "did not open the channel within {:?} of connecting: disconnected",
+            self.config.idle_timeout
+        );
+        let _ = shared.out().write(&protocol::error_element(&what));
+        self.event(EventKind::Idle, what);
+        shared.close();
+        String::new()
+    }
+
     fn not_reading(&self, shared: &Shared) -> String {
         if !shared.closed.load(Ordering::Relaxed) {
             self.event(
@@ -647,7 +757,12 @@ impl Session {
                 let (t, mut r) = match opened {
                     Ok(pair) => pair,
                     Err(e) => {
-                        self.event(EventKind::BusError, format!("cannot open the bus: {e}"));
+                        // Out of descriptors is this client's bad luck, not the bus gone.
+                        let kind = match e {
+                            OpenError::NoDescriptors { .. } => EventKind::Refused,
+                            _ => EventKind::BusError,
+                        };
+                        self.event(kind, format!("cannot open the bus: {e}"));
                         let _ = self.reply(
                             shared,
                             &protocol::error_element(&format!("could not open bus: {e}")),
@@ -658,7 +773,13 @@ impl Session {
                 // Settles the receiving handle on the bus before `< ok >`: nothing sent
                 // after the client's raw mode can be missed.
                 if let Err(e) = r.set_recv_own(false) {
-                    self.event(EventKind::BusError, format!("cannot join the bus: {e}"));
+                    // A broker that turns us away (out of descriptors) or does not
+                    // answer is not a bus that is gone.
+                    let kind = match e {
+                        BusError::Refused { .. } | BusError::NoReply { .. } => EventKind::Refused,
+                        _ => EventKind::BusError,
+                    };
+                    self.event(kind, format!("cannot join the bus: {e}"));
                     let _ = self.reply(
                         shared,
                         &protocol::error_element(&format!("could not open bus: {e}")),
@@ -670,7 +791,7 @@ impl Session {
                     Err(e) => {
                         let what = format!("no thread to serve it: {e}");
                         let _ = self.reply(shared, &protocol::error_element(&what));
-                        self.event(EventKind::Disconnected, what);
+                        self.event(EventKind::Refused, what);
                         return Next::Close;
                     }
                 }

@@ -408,3 +408,81 @@ fn stopping_the_server_disconnects_its_clients() {
     assert_eq!((stats.clients, stats.connected), (1, 0), "{stats:?}");
     drop(_broker);
 }
+
+/// Issue 5 (the cap): connections were not capped (300 of them: 402 threads). Now one
+/// over [`ServerConfig::max_clients`] is told so and disconnected, the others are served
+/// on, and a place that comes free is taken again.
+#[test]
+fn regression_socketcand_caps_its_connections() {
+    let fx = serve(|c| c.max_clients = 2);
+    let mut bus = fx.participant();
+    let mut first = Tcp::raw(fx.addr());
+    let _second = Tcp::raw(fx.addr());
+    let mut third = Tcp::connect(fx.addr());
+    assert_eq!(
+        third.element(),
+        "< error too many clients: this server serves at most 2 at once >"
+    );
+    assert!(third.closed_by_server(), "a client over the cap was kept");
+    let e = fx.wait_event(EventKind::Refused);
+    assert!(e.detail.contains("too many clients"), "{e}");
+    assert_eq!(fx.server.stats().refused, 1);
+    first.send("< send 123 1 aa >");
+    assert_eq!(recv(&mut bus), f("123#AA"));
+    drop(first);
+    // Its place comes free once its session has ended.
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let mut t = Tcp::connect(fx.addr());
+        if t.element() == "< hi >" {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the freed place is never taken");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Issue 5 (the idle timeout): a client that never opened a channel was kept for ever,
+/// with its thread. Now it is disconnected after [`ServerConfig::idle_timeout`], even
+/// if it keeps talking; one that has opened the channel may listen in silence.
+#[test]
+fn regression_socketcand_disconnects_clients_that_never_open_a_channel() {
+    let fx = serve(|c| c.idle_timeout = Duration::from_millis(300));
+    let mut bus = fx.participant();
+    let mut listener = Tcp::raw(fx.addr());
+    let mut idle = Tcp::connect(fx.addr());
+    assert_eq!(idle.element(), "< hi >");
+    let t0 = Instant::now();
+    let mut answers = 0;
+    let last = loop {
+        idle.send("< echo >");
+        let el = idle.element();
+        if el != "< echo >" {
+            break el;
+        }
+        answers += 1;
+        assert!(t0.elapsed() < WAIT, "never disconnected");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(answers >= 1, "{answers}");
+    assert_eq!(
+        last,
+        "< error did not open the channel within 300ms of connecting: disconnected >"
+    );
+    assert!(idle.closed_by_server());
+    assert!(
+        t0.elapsed() >= Duration::from_millis(250),
+        "{:?}",
+        t0.elapsed()
+    );
+    let e = fx.wait_event(EventKind::Idle);
+    assert!(e.detail.contains("within 300ms"), "{e}");
+    // The raw-mode client, silent all along, is still served.
+    std::thread::sleep(Duration::from_millis(300));
+    bus.send(&f("124#BB")).unwrap();
+    assert_eq!(
+        frame_fields(&listener.element()),
+        ("124".into(), "BB".into())
+    );
+    assert_eq!(fx.count(EventKind::Idle), 1);
+}

@@ -2,7 +2,6 @@
 //! another user, stale sockets of crashed brokers, a broker at its descriptor limit.
 
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
-use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -10,7 +9,7 @@ use std::time::{Duration, Instant};
 use bench_can::virtual_bus::{Client, fresh_name};
 use bench_can::{BusError, CanBus};
 
-use crate::common::{Running, hil};
+use crate::common::{Running, assert_names_the_descriptor_limit, hil, with_descriptor_limit};
 
 /// `hil ARGS` whose socket directory is the default for `tmpdir` as `$TMPDIR`:
 /// `<tmpdir>/hil-vbus-<uid>` (no `$HIL_VBUS_DIR`, no `$XDG_RUNTIME_DIR`).
@@ -133,23 +132,6 @@ fn regression_stale_hil_run_sockets_are_removed_at_start() {
 
 const T: std::time::Duration = Duration::from_secs(20);
 
-/// `cmd` with `RLIMIT_NOFILE` set to `n` in the child (never in the test process).
-pub fn with_descriptor_limit(cmd: &mut Command, n: u64) {
-    // SAFETY: setrlimit is async-signal-safe; nothing else runs between fork and exec.
-    unsafe {
-        cmd.pre_exec(move || {
-            let r = libc::rlimit {
-                rlim_cur: n as libc::rlim_t,
-                rlim_max: n as libc::rlim_t,
-            };
-            if libc::setrlimit(libc::RLIMIT_NOFILE, &r) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
-}
-
 /// CPU time (user + system) process `pid` has used so far.
 fn cpu_time(pid: u32) -> Duration {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
@@ -193,12 +175,7 @@ fn regression_broker_at_its_descriptor_limit_refuses_clearly_without_spinning() 
     };
     let text = refusal.to_string();
     assert!(matches!(refusal, BusError::Refused { .. }), "{text}");
-    assert!(
-        text.contains("has no file descriptor left")
-            && text.contains("RLIMIT_NOFILE, is 16 open files")
-            && text.contains("ulimit -n"),
-        "{text}"
-    );
+    assert_names_the_descriptor_limit(&text, 16);
     assert!(joined.len() >= 2, "only {} joined", joined.len());
     // A newcomer waiting, and the broker does not spin.
     let waiting = Client::connect(&name).unwrap();

@@ -1,6 +1,7 @@
 //! Running the real `hil` binary: spawn, watch stderr, signal, collect.
 
 use std::io::{BufRead, BufReader, Read};
+use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
@@ -167,6 +168,34 @@ impl Drop for Running {
             let _ = self.child.wait();
         }
     }
+}
+
+/// `cmd` with `RLIMIT_NOFILE` set to `n` in the child (never in the test process).
+pub fn with_descriptor_limit(cmd: &mut Command, n: u64) {
+    // SAFETY: setrlimit is async-signal-safe; nothing else runs between fork and exec.
+    unsafe {
+        cmd.pre_exec(move || {
+            let r = libc::rlimit {
+                rlim_cur: n as libc::rlim_t,
+                rlim_max: n as libc::rlim_t,
+            };
+            if libc::setrlimit(libc::RLIMIT_NOFILE, &r) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+}
+
+/// Asserts that `text` says a process ran out of file descriptors at a limit of `n`.
+#[track_caller]
+pub fn assert_names_the_descriptor_limit(text: &str, n: u64) {
+    assert!(
+        text.contains("has no file descriptor left")
+            && text.contains(&format!("RLIMIT_NOFILE, is {n} open files"))
+            && text.contains("ulimit -n"),
+        "{text}"
+    );
 }
 
 /// `hil bus serve NAME ARGS`, once it is serving.

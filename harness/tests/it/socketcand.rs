@@ -229,3 +229,90 @@ fn the_bus_going_away_ends_the_server_and_its_command() {
         "sleep {pid} outlived hil bus socketcand"
     );
 }
+
+/// The next element `< ... >` from `s` (what came before it skipped).
+fn element(s: &mut TcpStream) -> String {
+    let mut el = Vec::new();
+    let mut byte = [0u8; 1];
+    while el.last() != Some(&b'>') {
+        match s.read(&mut byte) {
+            Ok(1) => el.push(byte[0]),
+            other => panic!(
+                "no element: {other:?}, got {:?}",
+                String::from_utf8_lossy(&el)
+            ),
+        }
+    }
+    let text = String::from_utf8_lossy(&el).into_owned();
+    text[text.find('<').unwrap_or(0)..].to_string()
+}
+
+/// hi, open, rawmode; the first `< error ... >` instead of an answer is returned.
+fn handshake(s: &mut TcpStream, channel: &str) -> Result<(), String> {
+    for (answer, next) in [
+        ("< hi >", format!("< open {channel} >")),
+        ("< ok >", "< rawmode >".to_string()),
+    ] {
+        let el = element(s);
+        if el != answer {
+            return Err(el);
+        }
+        s.write_all(next.as_bytes()).unwrap();
+    }
+    match element(s) {
+        ok if ok == "< ok >" => Ok(()),
+        el => Err(el),
+    }
+}
+
+/// Issue 5: out of file descriptors (about 200 clients at `ulimit -n 1024`), `hil bus
+/// socketcand` took the failure to open the bus for one more client for the bus gone,
+/// and stopped serving everyone (exit 1). Now that client is told why, naming the
+/// limit, and the others are served on; a place that comes free is taken again.
+#[test]
+fn regression_socketcand_out_of_descriptors_refuses_one_client_and_keeps_serving() {
+    let _bus = serve("scd-fds", &[]);
+    let mut cmd = crate::common::hil();
+    cmd.args([
+        "bus",
+        "socketcand",
+        "--bus",
+        "virtual:scd-fds",
+        "--listen",
+        "127.0.0.1:0",
+    ]);
+    crate::common::with_descriptor_limit(&mut cmd, 40);
+    let mut p = Running::start(cmd);
+    let addr = listening_addr(&mut p);
+    let connect = || {
+        let s = TcpStream::connect(&addr).unwrap();
+        s.set_read_timeout(Some(T)).unwrap();
+        s
+    };
+    let mut clients = Vec::new();
+    let refusal = loop {
+        assert!(clients.len() < 40, "40 clients and no refusal");
+        let mut s = connect();
+        match handshake(&mut s, "scd-fds") {
+            Ok(()) => clients.push(s),
+            Err(el) => break el,
+        }
+    };
+    assert!(refusal.starts_with("< error "), "{refusal}");
+    crate::common::assert_names_the_descriptor_limit(&refusal, 40);
+    assert!(clients.len() >= 2, "only {} served", clients.len());
+    // The others are served on: a frame from one reaches another.
+    clients[0].write_all(b"< send 123 1 aa >").unwrap();
+    while !element(&mut clients[1]).starts_with("< frame 123 ") {}
+    // And a newcomer gets in once two have left.
+    drop(clients.drain(..2));
+    let deadline = Instant::now() + T;
+    while let Err(el) = handshake(&mut connect(), "scd-fds") {
+        assert!(Instant::now() < deadline, "never let in again: {el}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    p.signal(libc::SIGTERM);
+    let d = p.finish(T);
+    assert_eq!(d.code, Some(0), "{}", d.stderr);
+    assert!(d.stderr.contains(") refused: "), "{}", d.stderr);
+}

@@ -46,6 +46,15 @@ pub struct Args {
     /// channel (NAME of virtual:NAME, IFACE of socketcan:IFACE).
     #[arg(long)]
     channel: Option<String>,
+    /// Clients served at once; one more is answered `< error too many clients ... >`
+    /// and disconnected (each costs two threads and five file descriptors here, one
+    /// participant's descriptor in the bus's broker).
+    #[arg(long, default_value_t = 64, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096))]
+    max_clients: u32,
+    /// Seconds a client may stay connected without opening the channel (the idle
+    /// timeout); then it is disconnected.
+    #[arg(long, default_value_t = 10.0, value_name = "SECONDS", value_parser = positive_seconds)]
+    idle_timeout: f64,
     /// Start the command after `--` once listening, and exit when it exits: 0 if it
     /// exited with 0, 3 otherwise. {host}, {port} and {channel} in it are replaced.
     #[arg(long, requires = "command")]
@@ -53,6 +62,15 @@ pub struct Args {
     /// The command of --exec: `--exec -- python3 ctl.py --port {port}`.
     #[arg(last = true, value_name = "CMD", requires = "exec")]
     command: Vec<String>,
+}
+
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 86_400.0 => Ok(v),
+        _ => Err(format!(
+            "expected seconds, more than 0 and at most 86400; got '{s}'"
+        )),
+    }
 }
 
 fn start_child(argv: &[String], addr: SocketAddr, channel: &str) -> CliResult<Child> {
@@ -127,7 +145,12 @@ pub fn run(args: Args) -> CliResult {
         .unwrap_or_else(|| interface_name(&args.bus).to_string());
     // The bus must be there now: a server whose clients all fail later helps nobody.
     drop(super::open(&args.bus)?);
-    let server = Server::bind(args.listen, ServerConfig::new(&channel)).map_err(|e| {
+    let config = ServerConfig {
+        max_clients: args.max_clients as usize,
+        idle_timeout: Duration::from_secs_f64(args.idle_timeout),
+        ..ServerConfig::new(&channel)
+    };
+    let server = Server::bind(args.listen, config).map_err(|e| {
         let exit = match e {
             SocketcandError::BadChannel { .. } => Exit::Input,
             _ => Exit::Runtime,
@@ -163,9 +186,9 @@ pub fn run(args: Args) -> CliResult {
     };
     let running = server.spawn(open, events).runtime()?;
     eprintln!(
-        "hil bus socketcand: serving {} as channel '{channel}' on {addr} (socketcand raw mode); \
-         stop with Ctrl-C",
-        args.bus
+        "hil bus socketcand: serving {} as channel '{channel}' on {addr} (socketcand raw mode), \
+         at most {} clients at once, each to open the channel within {} s; stop with Ctrl-C",
+        args.bus, args.max_clients, args.idle_timeout
     );
     let mut child = match args.command.as_slice() {
         [] => None,
@@ -196,8 +219,14 @@ pub fn run(args: Args) -> CliResult {
     }
     let stats = running.stop();
     eprintln!(
-        "hil bus socketcand: stopped: {} clients, {} frames to the bus, {} to clients, {} malformed, {} dropped",
-        stats.clients, stats.frames_to_bus, stats.frames_to_clients, stats.malformed, stats.dropped
+        "hil bus socketcand: stopped: {} clients, {} refused, {} frames to the bus, {} to clients, \
+         {} malformed, {} dropped",
+        stats.clients,
+        stats.refused,
+        stats.frames_to_bus,
+        stats.frames_to_clients,
+        stats.malformed,
+        stats.dropped
     );
     let gone = || {
         Err(anyhow!(
