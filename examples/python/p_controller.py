@@ -8,10 +8,12 @@ its controllers in Python would write. It joins the bus through socketcand:
     can.Bus(interface="socketcand", host=HOST, port=PORT, channel=CHANNEL)
 
 so it runs unchanged against socketcand on a real bench (serving can0) and against the
-harness's virtual bus served by `hil bus socketcand`. Every frame is encoded and decoded
-with cantools from fixtures/bench.dbc, with the DBC's end-to-end protection: byte 0 is a
-CRC-8/SAE-J1850 over the data id (CAN id, low byte first) and bytes 1.., bits 8..11 an
-alive counter, +1 modulo 16 per transmission of each message.
+harness's virtual bus served by `hil bus socketcand`, whose access token it takes from
+$HIL_SOCKETCAND_TOKEN (then CHANNEL becomes "CHANNEL TOKEN", which python-can sends as
+is). Every frame is encoded and decoded with cantools from fixtures/bench.dbc, with the
+DBC's end-to-end protection: byte 0 is a CRC-8/SAE-J1850 over the data id (CAN id, low
+byte first) and bytes 1.., bits 8..11 an alive counter, +1 modulo 16 per transmission of
+each message.
 
 The tick contract (docs/scenario.md, harness/src/runner.rs): send a Ctrl_Heartbeat after
 joining; on each Sync, once that tick's Bucket_Motion and the complete reference
@@ -98,7 +100,12 @@ class Protocol:
 
 def run(args) -> int:
     proto = Protocol(args.dbc)
-    bus = can.Bus(interface="socketcand", host=args.host, port=args.port, channel=args.channel)
+    # `hil bus socketcand` wants its access token after the channel name; it gives it to
+    # the command it starts in the environment (never on the command line, which every
+    # user can read). A plain socketcand wants the channel alone.
+    token = os.environ.get("HIL_SOCKETCAND_TOKEN", "")
+    channel = f"{args.channel} {token}" if token else args.channel
+    bus = can.Bus(interface="socketcand", host=args.host, port=args.port, channel=channel)
     heartbeats = 0
 
     def heartbeat(state: int) -> None:

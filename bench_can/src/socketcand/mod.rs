@@ -8,6 +8,14 @@
 //! written in Python take part in a lockstep run on the virtual bus, unchanged on a real
 //! bench where socketcand serves `can0`.
 //!
+//! Access ([`Access`]): a TCP port, even on loopback, is open to every local user, and
+//! whoever opens the channel can put any frame on the bus (an `EStop_Req`, valve
+//! commands) and read all of it, bypassing the private directory of the virtual bus. So
+//! by default a client must give the server's token after the channel name, `< open
+//! CHANNEL TOKEN >` — an extension of the protocol that python-can's client speaks
+//! unmodified, since it sends its `channel` as it is (`channel="vcan0 TOKEN"`).
+//! [`Access::Anyone`] is the explicit way back to plain socketcand.
+//!
 //! The server ([`Server`]) speaks *raw mode*, which is what python-can uses: after
 //! `< hi >`, `< open CHANNEL >` and `< rawmode >` every frame on the bus is written to the
 //! client, and the client's `< send ... >` frames go onto the bus. Each TCP client is a
@@ -46,5 +54,5 @@ pub mod protocol;
 mod server;
 
 pub use server::{
-    Event, EventKind, OpenBus, Running, Server, ServerConfig, ServerStats, SocketcandError,
+    Access, Event, EventKind, OpenBus, Running, Server, ServerConfig, ServerStats, SocketcandError,
 };

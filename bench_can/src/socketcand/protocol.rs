@@ -49,12 +49,21 @@ pub const ECHO: &str = "< echo >";
 pub const MAX_ELEMENT: usize = 512;
 /// The longest channel name `open` accepts (socketcand's limit).
 pub const MAX_CHANNEL: usize = 16;
+/// The longest access token `open` accepts.
+pub const MAX_TOKEN: usize = 64;
 
 /// One command from a client.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Command {
-    /// `< open CHANNEL >`: select the bus (only valid before one is open).
-    Open(String),
+    /// `< open CHANNEL >`: select the bus (only valid before one is open); `< open
+    /// CHANNEL TOKEN >` with this server's access token (an extension of socketcand's
+    /// protocol: python-can sends it as its channel, `channel="vcan0 TOKEN"`).
+    Open {
+        /// The channel name.
+        channel: String,
+        /// The access token, if one was given.
+        token: Option<String>,
+    },
     /// `< rawmode >`: receive every frame from now on.
     RawMode,
     /// `< bcmmode >`: back to the broadcast-manager mode (no frames are forwarded).
@@ -236,14 +245,25 @@ pub fn parse_command(element: &[u8]) -> Result<Command, CommandError> {
     };
     match word {
         "open" => match args {
-            [name] if name.len() <= MAX_CHANNEL => Ok(Command::Open(name.to_string())),
-            [name] => Err(syntax(
+            [name, ..] if name.len() > MAX_CHANNEL => Err(syntax(
                 word,
                 format!("channel '{name}' is longer than {MAX_CHANNEL} characters"),
             )),
+            [name] => Ok(Command::Open {
+                channel: name.to_string(),
+                token: None,
+            }),
+            [_, token] if token.len() > MAX_TOKEN => Err(syntax(
+                word,
+                format!("an access token is at most {MAX_TOKEN} characters"),
+            )),
+            [name, token] => Ok(Command::Open {
+                channel: name.to_string(),
+                token: Some(token.to_string()),
+            }),
             _ => Err(syntax(
                 word,
-                "expected exactly one channel name: < open vcan0 >",
+                "expected a channel name and perhaps an access token: < open vcan0 [TOKEN] >",
             )),
         },
         "rawmode" => no_args(word, args, Command::RawMode),
@@ -437,7 +457,17 @@ mod tests {
         );
         assert_eq!(
             cmd("< open vcan0 >").unwrap(),
-            Command::Open("vcan0".into())
+            Command::Open {
+                channel: "vcan0".into(),
+                token: None
+            }
+        );
+        assert_eq!(
+            cmd("< open vcan0 0123abcd >").unwrap(),
+            Command::Open {
+                channel: "vcan0".into(),
+                token: Some("0123abcd".into())
+            }
         );
         assert_eq!(cmd("< rawmode >").unwrap(), Command::RawMode);
         assert_eq!(cmd("<bcmmode>").unwrap(), Command::BcmMode);
@@ -486,8 +516,15 @@ mod tests {
             ("< send 123 2 11 >", "length 2 but 1 data bytes"),
             ("< send 123 1 100 >", "data byte '100'"),
             ("< send 123 1 zz >", "data byte 'zz'"),
-            ("< open >", "exactly one channel"),
-            ("< open a b >", "exactly one channel"),
+            ("< open >", "a channel name and perhaps an access token"),
+            (
+                "< open a b c >",
+                "a channel name and perhaps an access token",
+            ),
+            (
+                "< open a 0123456789012345678901234567890123456789012345678901234567890123x >",
+                "at most 64 characters",
+            ),
             ("< open averyveryverylongname >", "longer than 16"),
             ("< rawmode now >", "takes no arguments"),
             ("< add 1 0 123 8 11 22 33 44 55 66 77 88 >", "not supported"),

@@ -33,11 +33,93 @@ const MAX_HELD: usize = 4096;
 /// Frames gathered into one TCP write when several are waiting.
 const BATCH: usize = 64;
 
+/// Who may open the channel, and so put frames on the bus and read all of it.
+///
+/// A TCP port, even on loopback, is open to every local user, whatever protects the bus
+/// behind it (the virtual bus's private directory): hence a token by default.
+#[derive(Clone, PartialEq, Eq)]
+pub enum Access {
+    /// A client that gives this token after the channel name, `< open CHANNEL TOKEN >`
+    /// (python-can sends its `channel` as it is: `channel="vcan0 TOKEN"`). Anything
+    /// else is refused before the bus is opened for it.
+    Token(String),
+    /// Whoever reaches the port: on loopback every local user, elsewhere every host
+    /// that can route to it.
+    Anyone,
+}
+
+impl std::fmt::Debug for Access {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            // Never in a log.
+            Access::Token(_) => f.write_str("Token(..)"),
+            Access::Anyone => f.write_str("Anyone"),
+        }
+    }
+}
+
+impl Access {
+    /// A fresh random token: 128 bits from the kernel (`getrandom`), 32 hex digits.
+    pub fn random() -> Result<Access, SocketcandError> {
+        let mut bytes = [0u8; 16];
+        let mut got = 0;
+        while got < bytes.len() {
+            // SAFETY: the buffer is valid for the remaining bytes.
+            let n =
+                unsafe { libc::getrandom(bytes[got..].as_mut_ptr().cast(), bytes.len() - got, 0) };
+            if n < 0 {
+                let e = io::Error::last_os_error();
+                if e.kind() != io::ErrorKind::Interrupted {
+                    return Err(SocketcandError::Random(e));
+                }
+                continue;
+            }
+            got += n as usize;
+        }
+        Ok(Access::Token(
+            bytes.iter().map(|b| format!("{b:02x}")).collect(),
+        ))
+    }
+
+    /// A token of the caller's: 16 to [`protocol::MAX_TOKEN`] printable characters
+    /// without spaces, `<` or `>`.
+    pub fn token(token: &str) -> Result<Access, SocketcandError> {
+        let ok = (16..=protocol::MAX_TOKEN).contains(&token.len())
+            && token
+                .bytes()
+                .all(|b| b.is_ascii_graphic() && b != b'<' && b != b'>');
+        if ok {
+            Ok(Access::Token(token.to_string()))
+        } else {
+            Err(SocketcandError::BadToken {
+                what: format!(
+                    "expected 16 to {} printable characters without spaces, '<' or '>'",
+                    protocol::MAX_TOKEN
+                ),
+            })
+        }
+    }
+
+    /// Whether `given` opens the channel (compared in constant time).
+    fn admits(&self, given: Option<&str>) -> bool {
+        match (self, given) {
+            (Access::Anyone, _) => true,
+            (Access::Token(t), Some(g)) => {
+                t.len() == g.len()
+                    && t.bytes().zip(g.bytes()).fold(0u8, |d, (a, b)| d | (a ^ b)) == 0
+            }
+            (Access::Token(_), None) => false,
+        }
+    }
+}
+
 /// Settings of a [`Server`].
 #[derive(Debug, Clone)]
 pub struct ServerConfig {
     /// The channel name clients `open` (python-can's `channel=`), e.g. `vcan0`.
     pub channel: String,
+    /// Who may open it.
+    pub access: Access,
     /// How long frames are held back after the `< ok >` of `< rawmode >` unless the
     /// client speaks first (see the module documentation). Zero disables holding.
     pub rawmode_settle: Duration,
@@ -56,10 +138,11 @@ pub struct ServerConfig {
 
 impl ServerConfig {
     /// Defaults for a channel name: 50 ms settle, 2 s write timeout, 64 clients at once,
-    /// 10 s to open the channel.
-    pub fn new(channel: impl Into<String>) -> Self {
+    /// 10 s to open the channel, and `access`.
+    pub fn new(channel: impl Into<String>, access: Access) -> Self {
         ServerConfig {
             channel: channel.into(),
+            access,
             rawmode_settle: Duration::from_millis(50),
             write_timeout: Duration::from_secs(2),
             max_clients: 64,
@@ -92,6 +175,15 @@ pub enum SocketcandError {
     /// The serving thread could not be started.
     #[error("cannot start the server's thread: {0}")]
     Thread(#[source] io::Error),
+    /// No random token could be had from the kernel.
+    #[error("cannot make an access token (getrandom): {0}")]
+    Random(#[source] io::Error),
+    /// A token of the caller's is unusable.
+    #[error("access token: {what}")]
+    BadToken {
+        /// What is wrong (never the token itself).
+        what: String,
+    },
     /// The channel name cannot be opened by a client.
     #[error("channel name '{channel}': {what}")]
     BadChannel {
@@ -735,7 +827,7 @@ impl Session {
         let no_bus = || protocol::error_element("no bus is open: send < open CHANNEL > first");
         match cmd {
             Command::Echo => self.reply(shared, ECHO),
-            Command::Open(channel) => {
+            Command::Open { channel, token } => {
                 if mode != Mode::NoBus {
                     return self.reply(
                         shared,
@@ -751,6 +843,16 @@ impl Session {
                         ),
                     );
                     let _ = self.reply(shared, "< error could not open bus >");
+                    return Next::Close;
+                }
+                if !self.config.access.admits(token.as_deref()) {
+                    let (event, hint) = match token {
+                        None => ("gave no access token", "this server needs its access token"),
+                        Some(_) => ("gave a wrong access token", "wrong access token"),
+                    };
+                    self.event(EventKind::Refused, event);
+                    let what = format!("could not open bus: {hint}: < open {channel} TOKEN >");
+                    let _ = self.reply(shared, &protocol::error_element(&what));
                     return Next::Close;
                 }
                 let opened = (self.open)().and_then(|t| Ok((t, (self.open)()?)));

@@ -11,13 +11,18 @@ use std::time::{Duration, Instant};
 
 use bench_can::frame;
 use bench_can::log::parse_frame;
-use bench_can::socketcand::{Event, EventKind, Running, Server, ServerConfig, SocketcandError};
+use bench_can::socketcand::{
+    Access, Event, EventKind, Running, Server, ServerConfig, SocketcandError,
+};
 use bench_can::virtual_bus::{BrokerThread, Client};
 use bench_can::{CanAnyFrame, CanBus};
 
 use crate::common::served_bus;
 
 const WAIT: Duration = Duration::from_secs(10);
+/// The fixture's access token, and how a client opens its channel with it.
+const TOKEN: &str = "0123456789abcdef0123456789abcdef";
+const OPEN: &str = "< open vcan0 0123456789abcdef0123456789abcdef >";
 
 struct Fixture {
     _broker: BrokerThread,
@@ -28,7 +33,7 @@ struct Fixture {
 
 fn serve(config: impl FnOnce(&mut ServerConfig)) -> Fixture {
     let (broker, name) = served_bus("scd");
-    let mut cfg = ServerConfig::new("vcan0");
+    let mut cfg = ServerConfig::new("vcan0", Access::token(TOKEN).unwrap());
     config(&mut cfg);
     let server = Server::bind("127.0.0.1:0".parse().unwrap(), cfg).expect("binds");
     let spec = format!("virtual:{name}");
@@ -102,7 +107,7 @@ impl Tcp {
     fn raw(addr: SocketAddr) -> Tcp {
         let mut t = Tcp::connect(addr);
         assert_eq!(t.element(), "< hi >");
-        t.send("< open vcan0 >");
+        t.send(OPEN);
         assert_eq!(t.element(), "< ok >");
         t.send("< rawmode >");
         assert_eq!(t.element(), "< ok >");
@@ -309,7 +314,12 @@ fn a_client_leaving_mid_element_is_reported_and_the_others_go_on() {
     stays.send("< send 322 1 2 >");
     assert_eq!(recv(&mut bus), f("322#02"));
     assert_eq!(fx.server.stats().connected, 1);
-    assert_eq!(fx.server.stats().frames_to_bus, 1);
+    // Counted once `send` has returned, which may be after the frame is on the bus.
+    let deadline = Instant::now() + WAIT;
+    while fx.server.stats().frames_to_bus != 1 {
+        assert!(Instant::now() < deadline, "{:?}", fx.server.stats());
+        std::thread::sleep(Duration::from_millis(5));
+    }
 }
 
 #[test]
@@ -335,7 +345,7 @@ fn commands_before_open_and_a_wrong_channel_are_refused() {
 #[test]
 fn a_second_server_on_the_same_port_is_a_clear_error() {
     let fx = serve(|_| {});
-    let e = Server::bind(fx.addr(), ServerConfig::new("vcan0")).unwrap_err();
+    let e = Server::bind(fx.addr(), ServerConfig::new("vcan0", Access::Anyone)).unwrap_err();
     assert!(matches!(e, SocketcandError::AddrInUse { .. }), "{e:?}");
     let text = e.to_string();
     assert!(
@@ -344,7 +354,11 @@ fn a_second_server_on_the_same_port_is_a_clear_error() {
             && text.contains("--listen"),
         "{text}"
     );
-    let e = Server::bind("127.0.0.1:0".parse().unwrap(), ServerConfig::new("a b")).unwrap_err();
+    let e = Server::bind(
+        "127.0.0.1:0".parse().unwrap(),
+        ServerConfig::new("a b", Access::Anyone),
+    )
+    .unwrap_err();
     assert!(matches!(e, SocketcandError::BadChannel { .. }), "{e:?}");
 }
 
@@ -356,7 +370,7 @@ fn frames_wait_behind_the_rawmode_ok_until_the_client_speaks() {
     let mut bus = fx.participant();
     let mut t = Tcp::connect(fx.addr());
     assert_eq!(t.element(), "< hi >");
-    t.send("< open vcan0 >");
+    t.send(OPEN);
     assert_eq!(t.element(), "< ok >");
     t.send("< rawmode >");
     assert_eq!(t.element(), "< ok >");
@@ -485,4 +499,75 @@ fn regression_socketcand_disconnects_clients_that_never_open_a_channel() {
         ("124".into(), "BB".into())
     );
     assert_eq!(fx.count(EventKind::Idle), 1);
+}
+
+/// Issue 8: on loopback any local user could open the channel and inject frames (an
+/// `EStop_Req`) into a private bus. Now the channel opens only with the access token;
+/// without it, or with a wrong one, the client is refused before the bus is opened for
+/// it, and nothing it sends reaches the bus. [`Access::Anyone`] is the way back.
+#[test]
+fn regression_socketcand_open_needs_the_access_token() {
+    let fx = serve(|_| {});
+    let mut bus = fx.participant();
+    for (open, event) in [
+        ("< open vcan0 >", "gave no access token"),
+        (
+            "< open vcan0 0123456789abcdef0123456789abcdee >",
+            "gave a wrong access token",
+        ),
+    ] {
+        let mut t = Tcp::connect(fx.addr());
+        assert_eq!(t.element(), "< hi >");
+        // An EStop_Req right behind the open, as an intruder would send it.
+        t.send(&format!("{open}< rawmode >< send 014 3 a2 31 1 >"));
+        let el = t.element();
+        assert!(
+            el.starts_with("< error could not open bus: ") && el.contains("access token"),
+            "{el}"
+        );
+        assert!(t.closed_by_server(), "{open}: kept");
+        assert!(
+            fx.events
+                .lock()
+                .unwrap()
+                .iter()
+                .any(|e| e.kind == EventKind::Refused && e.detail == event),
+            "{open}: no event {event:?}"
+        );
+    }
+    assert!(
+        bus.recv_timeout(Duration::from_millis(300))
+            .unwrap()
+            .is_none(),
+        "a refused client put a frame on the bus"
+    );
+    assert_eq!(fx.server.stats().frames_to_bus, 0);
+    assert_eq!(fx.count(EventKind::Opened), 0);
+    // With the token, the same frame goes through.
+    let mut t = Tcp::raw(fx.addr());
+    t.send("< send 014 3 a2 31 1 >");
+    assert_eq!(recv(&mut bus), f("014#A23101"));
+    // The token shows in no debug output of the settings.
+    let cfg = ServerConfig::new("vcan0", Access::token(TOKEN).unwrap());
+    assert!(!format!("{cfg:?}").contains(TOKEN), "{cfg:?}");
+    assert!(Access::token("short").is_err());
+    let Access::Token(a) = Access::random().unwrap() else {
+        panic!("a token")
+    };
+    let Access::Token(b) = Access::random().unwrap() else {
+        panic!("a token")
+    };
+    assert!(a.len() == 32 && a != b, "{a} {b}");
+}
+
+#[test]
+fn anyone_may_open_the_channel_when_the_server_says_so() {
+    let fx = serve(|c| c.access = Access::Anyone);
+    let mut bus = fx.participant();
+    let mut t = Tcp::connect(fx.addr());
+    assert_eq!(t.element(), "< hi >");
+    t.send("< open vcan0 >");
+    assert_eq!(t.element(), "< ok >");
+    t.send("< send 014 3 a2 31 1 >");
+    assert_eq!(recv(&mut bus), f("014#A23101"));
 }

@@ -128,14 +128,16 @@ fn python_can_controller_passes_the_bucket_step_over_socketcand() {
     );
 }
 
-/// Waits for `hil bus socketcand`'s listening line in the run's controller.stderr.
-fn socketcand_addr(out: &Path) -> String {
+/// Waits for `hil bus socketcand`'s listening line in the run's controller.stderr:
+/// where it listens, and what a client opens (`vcan0 TOKEN`).
+fn socketcand_addr(out: &Path) -> (String, String) {
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
         let text = controller_stderr(out);
         if let Some(line) = text.lines().find(|l| l.contains("(socketcand raw mode)")) {
             let addr = line.split(" on ").nth(1).and_then(|s| s.split(' ').next());
-            return addr.expect("an address in the listening line").to_string();
+            let addr = addr.expect("an address in the listening line").to_string();
+            return (addr, crate::socketcand::open_as(line, "vcan0"));
         }
         assert!(
             Instant::now() < deadline,
@@ -175,14 +177,16 @@ fn a_misbehaving_socketcand_client_is_logged_and_the_run_goes_on() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
     let run = run_python_scenario(&py, &out);
-    let addr = socketcand_addr(&out);
+    let (addr, open) = socketcand_addr(&out);
     {
         let mut rogue = TcpStream::connect(&addr).expect("connects to the run's socketcand");
         rogue
             .set_read_timeout(Some(Duration::from_millis(50)))
             .unwrap();
         read_until(&mut rogue, "< hi >");
-        rogue.write_all(b"< open vcan0 >").unwrap();
+        rogue
+            .write_all(format!("< open {open} >").as_bytes())
+            .unwrap();
         read_until(&mut rogue, "< ok >");
         // BCM mode: nothing is forwarded, so the replies are all there is to read.
         rogue.write_all(b"< frobnicate >< send 7AB 9 >").unwrap();
@@ -289,4 +293,65 @@ fn python_can_reads_a_runs_bus_log_to_the_same_frames() {
     for (i, (a, b)) in ours.iter().zip(&theirs).enumerate() {
         assert_eq!(a, b, "frame {} of bus.log", i + 1);
     }
+}
+
+const PY_TOKEN: &str = r#"
+import sys, can
+host, port, with_token, bare = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4]
+bus = can.Bus(interface="socketcand", host=host, port=port, channel=with_token)
+bus.send(can.Message(arbitration_id=0x123, data=[1, 2], is_extended_id=False))
+bus.shutdown()
+try:
+    can.Bus(interface="socketcand", host=host, port=port, channel=bare)
+    print("opened without the token")
+except can.CanError as e:
+    print("refused:", e)
+"#;
+
+/// python-can's socketcand client, unmodified, passes `hil bus socketcand`'s access token
+/// as part of its channel (`channel="vcan0 TOKEN"`), and without it is refused with an
+/// error that says why.
+#[test]
+fn python_can_opens_the_channel_with_the_token_and_is_refused_without() {
+    let Some(py) = python("python_can_opens_the_channel_with_the_token_and_is_refused_without")
+    else {
+        return;
+    };
+    let _bus = crate::common::serve("py-token", &[]);
+    let mut bus = bench_can::virtual_bus::Client::connect("py-token").unwrap();
+    bench_can::CanBus::set_recv_own(&mut bus, false).unwrap();
+    let mut server = crate::common::Running::spawn(&[
+        "bus",
+        "socketcand",
+        "--bus",
+        "virtual:py-token",
+        "--listen",
+        "127.0.0.1:0",
+        "--channel",
+        "vcan0",
+    ]);
+    let line = server.wait_stderr("(socketcand raw mode)", T);
+    let addr = line.split(" on ").nth(1).and_then(|s| s.split(' ').next());
+    let (host, port) = addr.unwrap().rsplit_once(':').unwrap();
+    let open = crate::socketcand::open_as(&line, "vcan0");
+    let o = Command::new(&py)
+        .args(["-c", PY_TOKEN, host, port, &open, "vcan0"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        stdout.starts_with("refused: ") && stdout.contains("needs its access token"),
+        "{stdout}"
+    );
+    let rx = bench_can::CanBus::recv_timeout(&mut bus, Duration::from_secs(10))
+        .unwrap()
+        .expect("python-can's frame on the bus");
+    assert_eq!(frame::raw_id(&rx.frame), 0x123);
+    server.signal(libc::SIGTERM);
+    assert_eq!(server.finish(T).code, Some(0));
 }

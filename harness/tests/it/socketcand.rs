@@ -11,12 +11,39 @@ use crate::common::{Running, run, serve, workspace};
 const T: Duration = Duration::from_secs(30);
 
 fn listening_addr(p: &mut Running) -> String {
+    listening(p).0
+}
+
+/// Where the server listens and what a client opens (`CHANNEL TOKEN`, the token read
+/// from the file its listening line names; `CHANNEL` without a token file).
+fn listening(p: &mut Running) -> (String, String) {
     let line = p.wait_stderr("(socketcand raw mode)", T);
-    line.split(" on ")
+    let addr = line
+        .split(" on ")
         .nth(1)
         .and_then(|s| s.split(' ').next())
         .unwrap_or_else(|| panic!("no address in {line:?}"))
-        .to_string()
+        .to_string();
+    let channel = line
+        .split("clients open '")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .unwrap_or_else(|| panic!("no channel in {line:?}"))
+        .trim_end_matches(['\'', ';'])
+        .to_string();
+    (addr, open_as(&line, &channel))
+}
+
+/// `channel` and the token of the file `line` names, if it names one.
+pub fn open_as(line: &str, channel: &str) -> String {
+    match line.split("access token in ").nth(1) {
+        Some(rest) => {
+            let path = rest.split(' ').next().unwrap();
+            let token = std::fs::read_to_string(path).unwrap();
+            format!("{channel} {}", token.trim())
+        }
+        None => channel.to_string(),
+    }
 }
 
 #[test]
@@ -200,7 +227,7 @@ fn the_bus_going_away_ends_the_server_and_its_command() {
         "sleep",
         "60",
     ]);
-    let addr = listening_addr(&mut p);
+    let (addr, open) = listening(&mut p);
     let line = p.wait_stderr("started `sleep 60`", T);
     let pid: libc::pid_t = line
         .rsplit("(pid ")
@@ -211,7 +238,7 @@ fn the_bus_going_away_ends_the_server_and_its_command() {
     s.set_read_timeout(Some(T)).unwrap();
     let mut buf = [0u8; 6];
     s.read_exact(&mut buf).unwrap();
-    s.write_all(b"< open scd-gone >").unwrap();
+    s.write_all(format!("< open {open} >").as_bytes()).unwrap();
     s.read_exact(&mut buf).unwrap();
     assert_eq!(&buf, b"< ok >");
     p.wait_stderr("opened: channel 'scd-gone'", T);
@@ -228,6 +255,23 @@ fn the_bus_going_away_ends_the_server_and_its_command() {
         unsafe { libc::kill(pid, 0) } != 0,
         "sleep {pid} outlived hil bus socketcand"
     );
+}
+
+/// `hil bus socketcand --bus BUS --listen 127.0.0.1:0 EXTRA...` once it listens: the
+/// process, its address, and what a client opens.
+fn socketcand(bus: &str, extra: &[&str]) -> (Running, String, String) {
+    let mut args = vec!["bus", "socketcand", "--bus", bus, "--listen", "127.0.0.1:0"];
+    args.extend_from_slice(extra);
+    let mut p = Running::spawn(&args);
+    let (addr, open) = listening(&mut p);
+    (p, addr, open)
+}
+
+/// A TCP connection to `addr` whose reads give up after [`T`].
+fn connect(addr: &str) -> TcpStream {
+    let s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(T)).unwrap();
+    s
 }
 
 /// The next element `< ... >` from `s` (what came before it skipped).
@@ -247,7 +291,8 @@ fn element(s: &mut TcpStream) -> String {
     text[text.find('<').unwrap_or(0)..].to_string()
 }
 
-/// hi, open, rawmode; the first `< error ... >` instead of an answer is returned.
+/// hi, open (`channel`, perhaps with a token), rawmode; the first `< error ... >`
+/// instead of an answer is returned.
 fn handshake(s: &mut TcpStream, channel: &str) -> Result<(), String> {
     for (answer, next) in [
         ("< hi >", format!("< open {channel} >")),
@@ -283,17 +328,12 @@ fn regression_socketcand_out_of_descriptors_refuses_one_client_and_keeps_serving
     ]);
     crate::common::with_descriptor_limit(&mut cmd, 40);
     let mut p = Running::start(cmd);
-    let addr = listening_addr(&mut p);
-    let connect = || {
-        let s = TcpStream::connect(&addr).unwrap();
-        s.set_read_timeout(Some(T)).unwrap();
-        s
-    };
+    let (addr, open) = listening(&mut p);
     let mut clients = Vec::new();
     let refusal = loop {
         assert!(clients.len() < 40, "40 clients and no refusal");
-        let mut s = connect();
-        match handshake(&mut s, "scd-fds") {
+        let mut s = connect(&addr);
+        match handshake(&mut s, &open) {
             Ok(()) => clients.push(s),
             Err(el) => break el,
         }
@@ -307,7 +347,7 @@ fn regression_socketcand_out_of_descriptors_refuses_one_client_and_keeps_serving
     // And a newcomer gets in once two have left.
     drop(clients.drain(..2));
     let deadline = Instant::now() + T;
-    while let Err(el) = handshake(&mut connect(), "scd-fds") {
+    while let Err(el) = handshake(&mut connect(&addr), &open) {
         assert!(Instant::now() < deadline, "never let in again: {el}");
         std::thread::sleep(Duration::from_millis(50));
     }
@@ -315,4 +355,89 @@ fn regression_socketcand_out_of_descriptors_refuses_one_client_and_keeps_serving
     let d = p.finish(T);
     assert_eq!(d.code, Some(0), "{}", d.stderr);
     assert!(d.stderr.contains(") refused: "), "{}", d.stderr);
+}
+
+/// Issue 8: on loopback any local user could open the channel and put frames on a
+/// private bus (an `EStop_Req`), bypassing the virtual bus's 0700 directory. Now, by
+/// default, the channel opens only with the access token, which is in a file only we can
+/// read (and in the `--exec` command's environment, not on its command line);
+/// `--allow-any-local-user` opens it to all, and says so.
+#[test]
+fn regression_socketcand_on_loopback_needs_the_token_by_default() {
+    let _bus = serve("scd-token", &[]);
+    let mut bus = bench_can::virtual_bus::Client::connect("scd-token").unwrap();
+    bench_can::CanBus::set_recv_own(&mut bus, false).unwrap();
+    let estop = "< send 014 3 a2 31 1 >";
+    let (p, addr, open) = socketcand("virtual:scd-token", &[]);
+    let (channel, token) = open.split_once(' ').expect("a token by default");
+    assert_eq!(channel, "scd-token");
+    assert!(
+        token.len() == 32 && token.bytes().all(|b| b.is_ascii_hexdigit()),
+        "{token}"
+    );
+    // The file: ours alone, in the private socket directory.
+    let dir = bench_can::virtual_bus::socket_dir().unwrap();
+    let file = dir.join(format!("socketcand-{addr}.token").replace(':', "-"));
+    let meta = std::fs::symlink_metadata(&file).unwrap();
+    assert_eq!(std::os::unix::fs::MetadataExt::mode(&meta) & 0o777, 0o600);
+    // Without the token: refused, and nothing reaches the bus.
+    let mut s = connect(&addr);
+    let refusal = handshake(&mut s, "scd-token").unwrap_err();
+    assert!(refusal.contains("needs its access token"), "{refusal}");
+    let _ = s.write_all(estop.as_bytes());
+    assert!(
+        bench_can::CanBus::recv_timeout(&mut bus, Duration::from_millis(300))
+            .unwrap()
+            .is_none(),
+        "a client without the token put a frame on the bus"
+    );
+    // With it: served.
+    let mut s = connect(&addr);
+    handshake(&mut s, &open).unwrap();
+    s.write_all(estop.as_bytes()).unwrap();
+    let rx = bench_can::CanBus::recv_timeout(&mut bus, T)
+        .unwrap()
+        .unwrap();
+    assert_eq!(bench_can::frame::raw_id(&rx.frame), 0x014);
+    p.signal(libc::SIGTERM);
+    let d = p.finish(T);
+    assert_eq!(d.code, Some(0), "{}", d.stderr);
+    assert!(
+        d.stderr.contains("refused: gave no access token"),
+        "{}",
+        d.stderr
+    );
+    assert!(!file.exists(), "the token file outlived the server");
+
+    // --exec: the token in the command's environment.
+    let d = run(&[
+        "bus",
+        "socketcand",
+        "--bus",
+        "virtual:scd-token",
+        "--listen",
+        "127.0.0.1:0",
+        "--exec",
+        "--",
+        "sh",
+        "-c",
+        "echo \"$HIL_SOCKETCAND_TOKEN\"",
+    ]);
+    assert_eq!(d.code, Some(0), "{}", d.stderr);
+    assert_eq!(d.stdout.trim().len(), 32, "{}", d.stdout);
+
+    // --allow-any-local-user: the plain channel opens, with a warning saying so.
+    let (p, addr, open) = socketcand("virtual:scd-token", &["--allow-any-local-user"]);
+    assert_eq!(open, "scd-token");
+    handshake(&mut connect(&addr), "scd-token").unwrap();
+    p.signal(libc::SIGTERM);
+    let d = p.finish(T);
+    assert_eq!(d.code, Some(0), "{}", d.stderr);
+    assert!(
+        d.stderr.contains(
+            "warning: --allow-any-local-user: every user of this machine can send frames"
+        ),
+        "{}",
+        d.stderr
+    );
 }

@@ -7,9 +7,20 @@
 //! one process (group) per controller. CMD is in this process's group, so the runner's
 //! SIGTERM/SIGKILL to the group reaches it; it also gets SIGTERM should this process die
 //! first (`PR_SET_PDEATHSIG`), so it is never orphaned.
+//!
+//! Access: a TCP port, loopback included, is open to every local user, and a client
+//! that opens the channel can put any frame on the bus. So by default clients must
+//! open `CHANNEL TOKEN` (python-can: `channel="vcan0 TOKEN"`), the token being
+//! `$HIL_SOCKETCAND_TOKEN` if set, else a random one; it is written to a file only we
+//! can read, `<socket dir>/socketcand-<ip>-<port>.token`, and given to the `--exec`
+//! command in its environment as `HIL_SOCKETCAND_TOKEN` — never on a command line,
+//! which every user can read in `/proc`. `--allow-any-local-user` drops it.
 
+use std::io::Write;
 use std::net::SocketAddr;
+use std::os::unix::fs::OpenOptionsExt;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -17,7 +28,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow};
 use bench_can::log::interface_name;
-use bench_can::socketcand::{Event, EventKind, Server, ServerConfig, SocketcandError};
+use bench_can::socketcand::{Access, Event, EventKind, Server, ServerConfig, SocketcandError};
 use bench_can::{BusSpec, OpenError};
 
 use super::super::signals::Stop;
@@ -39,7 +50,8 @@ pub struct Args {
     #[arg(long)]
     bus: String,
     /// Address to listen on, HOST:PORT. Port 0 picks a free port (printed, and given to
-    /// --exec as {port}). Anything but loopback lets other machines put frames on the bus.
+    /// --exec as {port}). Anything but loopback lets other machines reach it: the access
+    /// token then crosses the network in clear text.
     #[arg(long, default_value = DEFAULT_LISTEN, value_name = "HOST:PORT")]
     listen: SocketAddr,
     /// The channel name clients open (python-can's channel=). Default: the bus's
@@ -55,6 +67,11 @@ pub struct Args {
     /// timeout); then it is disconnected.
     #[arg(long, default_value_t = 10.0, value_name = "SECONDS", value_parser = positive_seconds)]
     idle_timeout: f64,
+    /// Let any client open the channel without the access token: on loopback every
+    /// local user, elsewhere whoever reaches the port, can then send any frame on the
+    /// bus (an E-stop request, valve commands) and read all of its traffic.
+    #[arg(long)]
+    allow_any_local_user: bool,
     /// Start the command after `--` once listening, and exit when it exits: 0 if it
     /// exited with 0, 3 otherwise. {host}, {port} and {channel} in it are replaced.
     #[arg(long, requires = "command")]
@@ -73,7 +90,64 @@ fn positive_seconds(s: &str) -> Result<f64, String> {
     }
 }
 
-fn start_child(argv: &[String], addr: SocketAddr, channel: &str) -> CliResult<Child> {
+/// The environment variable that gives the access token (to us, and to `--exec`).
+const TOKEN_ENV: &str = "HIL_SOCKETCAND_TOKEN";
+
+/// The access token's file, removed when dropped.
+struct TokenFile(PathBuf);
+
+impl TokenFile {
+    /// Writes `token` to `<socket dir>/socketcand-<ip>-<port>.token`, mode 0600, in the
+    /// directory private to this user ([`bench_can::virtual_bus::socket_dir`]).
+    fn write(addr: SocketAddr, token: &str) -> CliResult<TokenFile> {
+        let dir = bench_can::virtual_bus::socket_dir().map_err(open_failure)?;
+        let path = dir.join(format!("socketcand-{}-{}.token", addr.ip(), addr.port()));
+        // One left by a server that died: its port is ours now.
+        let _ = std::fs::remove_file(&path);
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .custom_flags(libc::O_NOFOLLOW)
+            .open(&path)
+            .with_context(|| format!("writing the access token to {}", path.display()))
+            .runtime()?;
+        let file = TokenFile(path);
+        writeln!(f, "{token}")
+            .with_context(|| format!("writing the access token to {}", file.0.display()))
+            .runtime()?;
+        Ok(file)
+    }
+}
+
+impl Drop for TokenFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+/// Who may open the channel: `--allow-any-local-user`, else `$HIL_SOCKETCAND_TOKEN`
+/// (invalid input if unusable), else a random token.
+fn access(args: &Args) -> CliResult<Access> {
+    if args.allow_any_local_user {
+        return Ok(Access::Anyone);
+    }
+    let given = std::env::var(TOKEN_ENV).ok().filter(|t| !t.is_empty());
+    match given {
+        Some(t) => Access::token(&t).map_err(|e| Failure {
+            exit: Exit::Input,
+            error: anyhow!("${TOKEN_ENV}: {e}"),
+        }),
+        None => Access::random().runtime(),
+    }
+}
+
+fn start_child(
+    argv: &[String],
+    addr: SocketAddr,
+    channel: &str,
+    access: &Access,
+) -> CliResult<Child> {
     let argv: Vec<String> = argv
         .iter()
         .map(|a| {
@@ -84,6 +158,9 @@ fn start_child(argv: &[String], addr: SocketAddr, channel: &str) -> CliResult<Ch
         .collect();
     let mut cmd = Command::new(&argv[0]);
     cmd.args(&argv[1..]);
+    if let Access::Token(t) = access {
+        cmd.env(TOKEN_ENV, t);
+    }
     // SAFETY: prctl and getppid are async-signal-safe; nothing else runs between fork
     // and exec.
     unsafe {
@@ -145,10 +222,11 @@ pub fn run(args: Args) -> CliResult {
         .unwrap_or_else(|| interface_name(&args.bus).to_string());
     // The bus must be there now: a server whose clients all fail later helps nobody.
     drop(super::open(&args.bus)?);
+    let access = access(&args)?;
     let config = ServerConfig {
         max_clients: args.max_clients as usize,
         idle_timeout: Duration::from_secs_f64(args.idle_timeout),
-        ..ServerConfig::new(&channel)
+        ..ServerConfig::new(&channel, access.clone())
     };
     let server = Server::bind(args.listen, config).map_err(|e| {
         let exit = match e {
@@ -161,12 +239,29 @@ pub fn run(args: Args) -> CliResult {
         }
     })?;
     let addr = server.local_addr();
-    if !addr.ip().is_loopback() {
-        eprintln!(
-            "hil bus socketcand: warning: listening on {addr}, not loopback: whoever reaches \
-             this port can send frames on {}",
+    let token_file = match &access {
+        Access::Token(t) => Some(TokenFile::write(addr, t)?),
+        Access::Anyone => None,
+    };
+    match (&access, addr.ip().is_loopback()) {
+        (Access::Anyone, true) => eprintln!(
+            "hil bus socketcand: warning: --allow-any-local-user: every user of this machine \
+             can send frames on {} (an E-stop request, valve commands) and read its traffic \
+             through {addr}",
             args.bus
-        );
+        ),
+        (Access::Anyone, false) => eprintln!(
+            "hil bus socketcand: warning: --allow-any-local-user on {addr}, not loopback: \
+             whoever reaches this port can send frames on {} and read its traffic",
+            args.bus
+        ),
+        (Access::Token(_), false) => eprintln!(
+            "hil bus socketcand: warning: listening on {addr}, not loopback: the access token \
+             crosses the network in clear text; whoever reaches this port and sees it can \
+             send frames on {}",
+            args.bus
+        ),
+        (Access::Token(_), true) => {}
     }
     let bus = spec.to_string();
     let open = Arc::new(move || -> Result<Box<dyn bench_can::CanBus>, OpenError> {
@@ -185,14 +280,22 @@ pub fn run(args: Args) -> CliResult {
         })
     };
     let running = server.spawn(open, events).runtime()?;
+    let how = match &token_file {
+        Some(f) => format!(
+            "clients open '{channel} TOKEN' with the access token in {} (${TOKEN_ENV} of \
+             --exec)",
+            f.0.display()
+        ),
+        None => format!("clients open '{channel}'"),
+    };
     eprintln!(
         "hil bus socketcand: serving {} as channel '{channel}' on {addr} (socketcand raw mode), \
-         at most {} clients at once, each to open the channel within {} s; stop with Ctrl-C",
+         at most {} clients at once, each to open the channel within {} s; {how}; stop with Ctrl-C",
         args.bus, args.max_clients, args.idle_timeout
     );
     let mut child = match args.command.as_slice() {
         [] => None,
-        argv => match start_child(argv, addr, &channel) {
+        argv => match start_child(argv, addr, &channel, &access) {
             Ok(c) => Some(c),
             Err(f) => {
                 running.stop();
