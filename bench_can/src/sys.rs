@@ -10,14 +10,14 @@ pub fn out_of_descriptors(e: &io::Error) -> bool {
 }
 
 /// This process's limit of open files (soft `RLIMIT_NOFILE`), if it has one.
-pub fn descriptor_limit() -> Option<u64> {
+pub fn descriptor_limit() -> Option<libc::rlim_t> {
     let mut r = libc::rlimit {
         rlim_cur: 0,
         rlim_max: 0,
     };
     // SAFETY: getrlimit writes one rlimit.
     let ok = unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut r) } == 0;
-    (ok && r.rlim_cur != libc::RLIM_INFINITY).then_some(r.rlim_cur as u64)
+    (ok && r.rlim_cur != libc::RLIM_INFINITY).then_some(r.rlim_cur)
 }
 
 /// What to say when `who` has run out of file descriptors (`e`), naming the limit.

@@ -239,7 +239,7 @@ fn regression_stale_sockets_are_removed_and_live_ones_kept() {
     }
     assert_eq!(
         bench_can::virtual_bus::remove_stale_sockets(dir),
-        [stale.clone()]
+        std::slice::from_ref(&stale)
     );
     assert!(!stale.exists());
     for kept in [&young, &ours, &named, &live, &file] {
