@@ -8,6 +8,14 @@
 //! written in Python take part in a lockstep run on the virtual bus, unchanged on a real
 //! bench where socketcand serves `can0`.
 //!
+//! Access ([`Access`]): a TCP port, even on loopback, is open to every local user, and
+//! whoever opens the channel can put any frame on the bus (an `EStop_Req`, valve
+//! commands) and read all of it, bypassing the private directory of the virtual bus. So
+//! by default a client must give the server's token after the channel name, `< open
+//! CHANNEL TOKEN >` — an extension of the protocol that python-can's client speaks
+//! unmodified, since it sends its `channel` as it is (`channel="vcan0 TOKEN"`).
+//! [`Access::Anyone`] is the explicit way back to plain socketcand.
+//!
 //! The server ([`Server`]) speaks *raw mode*, which is what python-can uses: after
 //! `< hi >`, `< open CHANNEL >` and `< rawmode >` every frame on the bus is written to the
 //! client, and the client's `< send ... >` frames go onto the bus. Each TCP client is a
@@ -28,6 +36,14 @@
 //! blocked for [`ServerConfig::write_timeout`]. None of it stops the server or the
 //! other clients.
 //!
+//! Limits: at most [`ServerConfig::max_clients`] clients at once (64 by default; one
+//! more is answered `< error too many clients ... >` and disconnected), and a client
+//! that has not opened the channel within [`ServerConfig::idle_timeout`] (10 s) of
+//! connecting is disconnected. A server (or the bus's broker) out of file descriptors
+//! turns the one newcomer away with an `< error ... >` naming the limit and serves the
+//! others on: it holds a descriptor in reserve to accept the newcomer with, rather than
+//! spin on a listener it cannot accept from.
+//!
 //! One compatibility measure: python-can's client reads the `< ok >` of `< rawmode >`
 //! with a single `recv` and compares it with `"< ok >"`, so frames written right behind
 //! it in the same TCP segment make its constructor fail. Frames are therefore held back
@@ -38,5 +54,5 @@ pub mod protocol;
 mod server;
 
 pub use server::{
-    Event, EventKind, OpenBus, Running, Server, ServerConfig, ServerStats, SocketcandError,
+    Access, Event, EventKind, OpenBus, Running, Server, ServerConfig, ServerStats, SocketcandError,
 };

@@ -54,7 +54,16 @@ pub fn send(fd: RawFd, bytes: &[u8], nonblocking: bool) -> io::Result<bool> {
 
 /// Receives one record into `buf`.
 pub fn recv(fd: RawFd, buf: &mut [u8], nonblocking: bool) -> io::Result<Recv> {
-    let flags = libc::MSG_TRUNC | if nonblocking { libc::MSG_DONTWAIT } else { 0 };
+    recv_flags(fd, buf, if nonblocking { libc::MSG_DONTWAIT } else { 0 })
+}
+
+/// Copies the next record into `buf` without taking it off the queue, without waiting.
+pub fn peek(fd: RawFd, buf: &mut [u8]) -> io::Result<Recv> {
+    recv_flags(fd, buf, libc::MSG_DONTWAIT | libc::MSG_PEEK)
+}
+
+fn recv_flags(fd: RawFd, buf: &mut [u8], flags: libc::c_int) -> io::Result<Recv> {
+    let flags = libc::MSG_TRUNC | flags;
     loop {
         // SAFETY: the buffer is valid for `buf.len()` bytes.
         let n = unsafe { libc::recv(fd, buf.as_mut_ptr().cast(), buf.len(), flags) };
@@ -92,5 +101,36 @@ pub fn grow_send_buffer(s: &Socket, bytes: usize) {
     };
     if forced != 0 {
         let _ = s.set_send_buffer_size(bytes);
+    }
+}
+
+/// Who answers at a socket path, asked without blocking and without joining.
+#[derive(Debug)]
+pub enum Probe {
+    /// A listener accepted the connection, or would but for its full queue.
+    Listening,
+    /// The connection was refused: nobody listens (a dead broker's socket).
+    Nobody,
+    /// There is nothing at the path.
+    Absent,
+    /// Something else went wrong.
+    Failed(io::Error),
+}
+
+/// Connects to `path` without blocking and hangs up at once (the broker sees a
+/// participant join and leave).
+pub fn probe(path: &Path) -> Probe {
+    let result = new_socket().and_then(|s| {
+        s.set_nonblocking(true)?;
+        s.connect(&SockAddr::unix(path)?)
+    });
+    match result {
+        Ok(()) => Probe::Listening,
+        Err(e) => match e.raw_os_error() {
+            Some(libc::EAGAIN) | Some(libc::EINPROGRESS) => Probe::Listening,
+            Some(libc::ECONNREFUSED) => Probe::Nobody,
+            Some(libc::ENOENT) => Probe::Absent,
+            _ => Probe::Failed(e),
+        },
     }
 }

@@ -3,7 +3,9 @@
 use std::os::fd::AsRawFd;
 use std::time::{Duration, Instant};
 
-use bench_can::virtual_bus::{Client, Host, HostConfig, fresh_name, message, socket_path};
+use bench_can::virtual_bus::{
+    Client, Host, HostConfig, ensure_private_dir, fresh_name, message, socket_path,
+};
 use bench_can::{CanAnyFrame, CanBus, CanFilter, OpenError, frame};
 
 use crate::common::{served_bus, spawn_tool};
@@ -192,6 +194,63 @@ fn stale_socket_of_a_dead_broker_is_replaced() {
     assert!(!path.exists(), "a broker removes its socket when it stops");
 }
 
+/// A listening `SOCK_SEQPACKET` socket bound at `path`.
+fn listener_at(path: &std::path::Path) -> socket2::Socket {
+    let s = socket2::Socket::new(socket2::Domain::UNIX, socket2::Type::SEQPACKET, None).unwrap();
+    s.bind(&socket2::SockAddr::unix(path).unwrap()).unwrap();
+    s.listen(1).unwrap();
+    s
+}
+
+/// Sets the modification time of `path` (not following a link) a minute back.
+fn age(path: &std::path::Path) {
+    let ok = std::process::Command::new("touch")
+        .args(["-h", "-d", "1 minute ago"])
+        .arg(path)
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(ok, "touch -h {}", path.display());
+}
+
+/// Item 10: the sockets of crashed brokers (`hil-run-<pid>-<n>.sock`, never reused) piled
+/// up. Now those of dead processes that nobody listens on are removed; a live one (even
+/// under a dead pid), one of a live process, one just made (its broker may be between
+/// bind and listen), a bus of its own name and anything not a socket are kept.
+#[test]
+fn regression_stale_sockets_are_removed_and_live_ones_kept() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    // No process has a pid beyond pid_max (at most 2^22).
+    let dead = 999_999_999;
+    let at = |name: String| dir.join(name);
+    let stale = at(format!("hil-run-{dead}-0.sock"));
+    let young = at(format!("hil-run-{dead}-1.sock"));
+    let ours = at(format!("hil-run-{}-0.sock", std::process::id()));
+    let named = at("bench.sock".into());
+    let live = at(format!("hil-run-{}-0.sock", dead - 1));
+    for p in [&stale, &young, &ours, &named] {
+        drop(listener_at(p));
+    }
+    let _listening = listener_at(&live);
+    let file = at(format!("notes-{dead}-0.sock"));
+    std::fs::write(&file, "").unwrap();
+    for p in [&stale, &ours, &named, &live, &file] {
+        age(p);
+    }
+    assert_eq!(
+        bench_can::virtual_bus::remove_stale_sockets(dir),
+        std::slice::from_ref(&stale)
+    );
+    assert!(!stale.exists());
+    for kept in [&young, &ours, &named, &live, &file] {
+        assert!(kept.exists(), "{} removed", kept.display());
+    }
+    socket2::Socket::new(socket2::Domain::UNIX, socket2::Type::SEQPACKET, None)
+        .unwrap()
+        .connect(&socket2::SockAddr::unix(&live).unwrap())
+        .expect("the live socket still answers");
+}
+
 #[test]
 fn garbage_on_the_socket_is_refused_with_a_reason_and_the_bus_goes_on() {
     let (_broker, name) = served_bus("junk");
@@ -365,13 +424,36 @@ fn regression_sender_exiting_with_unread_data_keeps_its_last_frames() {
 fn socket_directory_is_private_to_the_user() {
     use std::os::unix::fs::{MetadataExt, PermissionsExt};
     let dir = bench_can::virtual_bus::socket_dir().unwrap();
-    // Loosen it; the next use makes it private again.
-    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
-    let dir = bench_can::virtual_bus::socket_dir().unwrap();
-    let meta = std::fs::metadata(&dir).unwrap();
-    assert_eq!(meta.mode() & 0o777, 0o700);
+    let meta = std::fs::symlink_metadata(&dir).unwrap();
+    assert!(meta.is_dir());
+    assert_eq!(meta.mode() & 0o077, 0);
     // SAFETY: geteuid cannot fail.
     assert_eq!(meta.uid(), unsafe { libc::geteuid() });
+
+    // Made where missing (parents too), 0700 whatever the umask allows others.
+    let tmp = tempfile::tempdir().unwrap();
+    let fresh = tmp.path().join("a/b/vbus");
+    ensure_private_dir(&fresh).unwrap();
+    assert_eq!(std::fs::metadata(&fresh).unwrap().mode() & 0o777, 0o700);
+    ensure_private_dir(&fresh).expect("and accepted as it is the next time");
+    // Refused, and left alone: open to others, a symlink to a private directory, a file.
+    let open = tmp.path().join("open");
+    std::fs::create_dir(&open).unwrap();
+    std::fs::set_permissions(&open, std::fs::Permissions::from_mode(0o750)).unwrap();
+    let e = ensure_private_dir(&open).unwrap_err().to_string();
+    assert!(e.contains("mode 0750 lets group or others in"), "{e}");
+    assert_eq!(std::fs::metadata(&open).unwrap().mode() & 0o777, 0o750);
+    let link = tmp.path().join("link");
+    std::os::unix::fs::symlink(&fresh, &link).unwrap();
+    let e = ensure_private_dir(&link).unwrap_err().to_string();
+    assert!(
+        e.contains("is a symbolic link") && e.contains("a/b/vbus"),
+        "{e}"
+    );
+    let file = tmp.path().join("file");
+    std::fs::write(&file, "").unwrap();
+    let e = ensure_private_dir(&file).unwrap_err().to_string();
+    assert!(e.contains("is not a directory"), "{e}");
 }
 
 /// What the client received: (id, data, timestamp) per frame.
@@ -598,13 +680,13 @@ fn a_client_takes_unasked_messages_the_same_way_in_recv_and_stats() {
     let e = client.recv_timeout(Duration::from_secs(1)).unwrap_err();
     assert_eq!(
         e.to_string(),
-        format!("bus 'virtual:{name}': malformed message from the broker: broker refused: not now")
+        format!("bus 'virtual:{name}': the broker refused: not now")
     );
     send(message::Message::Error("nor now".into()));
     let e = client.stats().unwrap_err();
     assert_eq!(
         e.to_string(),
-        format!("bus 'virtual:{name}': malformed message from the broker: broker refused: nor now")
+        format!("bus 'virtual:{name}': the broker refused: nor now")
     );
     drop(broker);
     let _ = std::fs::remove_file(&path);

@@ -1,6 +1,7 @@
 //! Running the real `hil` binary: spawn, watch stderr, signal, collect.
 
 use std::io::{BufRead, BufReader, Read};
+use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
@@ -53,8 +54,15 @@ pub struct Running {
 impl Running {
     /// Starts `hil ARGS`.
     pub fn spawn(args: &[&str]) -> Running {
-        let mut child = hil()
-            .args(args)
+        let mut cmd = hil();
+        cmd.args(args);
+        Running::start(cmd)
+    }
+
+    /// Starts `cmd` (a [`hil`] with arguments, and whatever environment or limits the
+    /// test gives it).
+    pub fn start(mut cmd: Command) -> Running {
+        let mut child = cmd
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -106,6 +114,11 @@ impl Running {
         }
     }
 
+    /// Its pid.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// Sends a signal (SIGTERM, SIGINT) to this process only.
     pub fn signal(&self, sig: i32) {
         // SAFETY: kill(2) on our own child's pid.
@@ -155,6 +168,34 @@ impl Drop for Running {
             let _ = self.child.wait();
         }
     }
+}
+
+/// `cmd` with `RLIMIT_NOFILE` set to `n` in the child (never in the test process).
+pub fn with_descriptor_limit(cmd: &mut Command, n: u64) {
+    // SAFETY: setrlimit is async-signal-safe; nothing else runs between fork and exec.
+    unsafe {
+        cmd.pre_exec(move || {
+            let r = libc::rlimit {
+                rlim_cur: n as libc::rlim_t,
+                rlim_max: n as libc::rlim_t,
+            };
+            if libc::setrlimit(libc::RLIMIT_NOFILE, &r) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+}
+
+/// Asserts that `text` says a process ran out of file descriptors at a limit of `n`.
+#[track_caller]
+pub fn assert_names_the_descriptor_limit(text: &str, n: u64) {
+    assert!(
+        text.contains("has no file descriptor left")
+            && text.contains(&format!("RLIMIT_NOFILE, is {n} open files"))
+            && text.contains("ulimit -n"),
+        "{text}"
+    );
 }
 
 /// `hil bus serve NAME ARGS`, once it is serving.
