@@ -421,3 +421,125 @@ fn soil_digging_through_the_plant_loads_the_excavators_arm() {
         arm(&air)
     );
 }
+
+/// A process is gone: no such pid, or a zombie waiting for init to reap it.
+fn gone(pid: libc::pid_t) -> bool {
+    let state = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    state.is_empty()
+        || state
+            .rsplit(')')
+            .next()
+            .is_some_and(|s| s.trim_start().starts_with('Z'))
+}
+
+/// Regression (issue 25, defect 9): a controller printing without pause filled the disk
+/// (568 MB in half a second of start-up). Each stream now stops growing at its cap, the
+/// start and the end of what it said kept, a marker between saying how much was cut.
+#[test]
+fn a_controller_printing_without_pause_is_capped_keeping_its_head_and_tail() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = write_scenario(
+        tmp.path(),
+        "chatty",
+        "duration = 1.0",
+        "startup_timeout_s = 1.0",
+        "[reference.bucket]\nkind = \"step\"\nfrom = 0.05\nto = 0.06\n",
+    );
+    let out = tmp.path().join("run");
+    // `yes` prints its line as fast as the pipe takes it, and never heartbeats.
+    let d = hil_run(&sc, &out, "yes hello-from-the-controller", &[]);
+    d.assert_code(3);
+    let path = out.join("controller.stdout");
+    let size = std::fs::metadata(&path).unwrap().len();
+    let limit = hil_engine::supervise::output::DEFAULT_OUTPUT_LIMIT;
+    assert!(size <= limit + 200, "{size} bytes, cap {limit}");
+    let text = std::fs::read(&path).unwrap();
+    let text = String::from_utf8_lossy(&text);
+    assert!(text.starts_with("hello-from-the-controller\n"), "head kept");
+    let marker = text.find("\n[hil: ").expect("a truncation marker");
+    assert!(
+        text[marker..].contains("bytes of this stream cut here: it passed its cap"),
+        "{}",
+        &text[marker..marker + 200]
+    );
+    assert!(text.ends_with("hello-from-the-controller\n"), "tail kept");
+    assert!(size > limit / 2, "the head and the tail are there: {size}");
+}
+
+/// Regression (issue 25, item 10): killing `hil` itself (SIGKILL: nothing of it runs)
+/// orphaned a controller that ignores the bus. The controller's death watch now stops
+/// its group within about a second.
+#[test]
+fn killing_hil_stops_a_controller_that_ignores_the_bus() {
+    let tmp = tempfile::tempdir().unwrap();
+    let pid_file = tmp.path().join("ctrl.pid");
+    let script = tmp.path().join("deaf.sh");
+    std::fs::write(
+        &script,
+        format!(
+            "#!/bin/sh\necho $$ > {}\nexec sleep 600\n",
+            pid_file.display()
+        ),
+    )
+    .unwrap();
+    std::fs::set_permissions(&script, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+    let sc = write_scenario(
+        tmp.path(),
+        "deaf",
+        "duration = 1.0",
+        "startup_timeout_s = 600.0",
+        "[reference.bucket]\nkind = \"step\"\nfrom = 0.05\nto = 0.06\n",
+    );
+    let out = tmp.path().join("run");
+    let ctrl = script.display().to_string();
+    let mut p = Running::spawn(&run_args(&sc, &out, Some(&ctrl), &[]));
+    p.wait_stderr("running deaf", Duration::from_secs(60));
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while !pid_file.exists() || read(&pid_file).trim().is_empty() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the controller never started"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let pid: libc::pid_t = read(&pid_file).trim().parse().unwrap();
+    assert!(!gone(pid), "the controller runs");
+    p.signal(libc::SIGKILL);
+    let _ = p.finish(Duration::from_secs(10));
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    while !gone(pid) {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "controller {pid} outlived a killed hil by 5 s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Regression (issue 25, item 10): a controller that died by a signal after a complete
+/// run (a crash on its way out) still gave exit 0. The verdict now says so.
+#[test]
+fn a_controller_killed_by_a_signal_after_the_run_is_a_controller_fault() {
+    let tmp = tempfile::tempdir().unwrap();
+    let script = tmp.path().join("crash_at_exit.sh");
+    std::fs::write(
+        &script,
+        format!(
+            "#!/bin/sh\n{} --bus \"$1\"\nkill -SEGV $$\n",
+            crate::common::p_controller().display()
+        ),
+    )
+    .unwrap();
+    std::fs::set_permissions(&script, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+    let sc = step_scenario(tmp.path(), "");
+    let out = tmp.path().join("run");
+    let d = hil_run(&sc, &out, &format!("{} {{bus}}", script.display()), &[]);
+    d.assert_code(3);
+    let r = report(&out);
+    assert_eq!(r["verdict"], "controller_fault");
+    let reason = r["reason"].as_str().unwrap();
+    assert!(
+        reason.contains("killed by signal 11 (SIGSEGV) after the run finished"),
+        "{reason}"
+    );
+}

@@ -42,7 +42,15 @@ impl<B: RunBus> Run<'_, B> {
         let sim = self.k as f64 * self.period;
 
         let verdict_hint = match &end {
-            End::Completed => None,
+            // A controller that crashed on its way out after a complete run still
+            // crashed: a CI job must see it, not a pass.
+            End::Completed => match &ended {
+                Ended::Signalled(_) if !stopped_by_us => Some((
+                    Verdict::ControllerFault,
+                    format!("the controller was {ended} after the run finished"),
+                )),
+                _ => None,
+            },
             End::Aborted => Some((Verdict::Aborted, "aborted by a signal".to_string())),
             End::ControllerFault(why) => Some((Verdict::ControllerFault, why.clone())),
         };

@@ -100,6 +100,7 @@ impl<'a, B: RunBus> Run<'a, B> {
                 .collect(),
             env: sc.controller.env.clone(),
             cwd: prepared.controller_cwd.clone(),
+            output_limit: crate::supervise::output::DEFAULT_OUTPUT_LIMIT,
         };
         let ctrl = Supervised::spawn(&spec, &prepared.out_dir)?;
         let grants = Grants::ask(&ctrl, rt_opts, realtime);

@@ -11,10 +11,22 @@
 //!
 //! Its stdout and stderr go to files in the run directory (`controller.stdout`,
 //! `controller.stderr`), never to the harness's terminal, so that a chatty controller
-//! cannot corrupt the summary and its output is evidence kept with the run.
+//! cannot corrupt the summary and its output is evidence kept with the run; each
+//! through a cap ([`output`]), so that it cannot fill the disk either.
+//!
+//! Why a death watch: if `hil` itself is killed (SIGKILL, an OOM kill, a CI runner's
+//! timeout) it cannot stop anything, and a controller that ignores the bus would run on.
+//! Between fork and exec the controller forks a tiny watcher of its own group, which
+//! blocks reading a pipe only `hil` holds the writing end of: when `hil` is gone the read
+//! returns, and the watcher kills the group (SIGTERM, a second, SIGKILL). It does nothing
+//! but async-signal-safe calls, and dies with the group when `hil` stops it normally.
+
+pub mod output;
 
 use std::collections::BTreeMap;
 use std::fs::File;
+use std::io::PipeWriter;
+use std::os::fd::{AsRawFd, OwnedFd};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -96,6 +108,8 @@ pub struct ControllerSpec {
     pub env: BTreeMap<String, String>,
     /// Working directory.
     pub cwd: Option<PathBuf>,
+    /// Cap on each of stdout and stderr, bytes ([`output`]).
+    pub output_limit: u64,
 }
 
 /// A running (or finished) controller process, leader of its own process group.
@@ -105,6 +119,9 @@ pub struct Supervised {
     pgid: libc::pid_t,
     ended: Option<Ended>,
     stopped_by_us: bool,
+    copiers: Vec<output::Copier>,
+    /// The writing end of the death watch's pipe: dropped, the watcher kills the group.
+    _watch: PipeWriter,
 }
 
 impl Supervised {
@@ -115,26 +132,53 @@ impl Supervised {
             File::create(&path).map_err(|source| SuperviseError::OutputFile { path, source })
         };
         let (out, err) = (file("controller.stdout")?, file("controller.stderr")?);
+        let pipe = |what: &str| {
+            std::io::pipe().map_err(|source| SuperviseError::Spawn {
+                program: format!("{} ({what})", spec.argv[0]),
+                source,
+            })
+        };
+        let (out_r, out_w) = pipe("stdout pipe")?;
+        let (err_r, err_w) = pipe("stderr pipe")?;
+        let (watch_r, watch_w) = pipe("death watch")?;
+        let watch_fd: OwnedFd = watch_r.into();
+        let (watch_raw, keep) = (watch_fd.as_raw_fd(), watch_w.as_raw_fd());
         let mut cmd = Command::new(&spec.argv[0]);
         cmd.args(&spec.argv[1..])
             .envs(&spec.env)
             .stdin(Stdio::null())
-            .stdout(out)
-            .stderr(err)
+            .stdout(out_w)
+            .stderr(err_w)
             .process_group(0);
         if let Some(c) = &spec.cwd {
             cmd.current_dir(c);
+        }
+        // SAFETY: the closure runs in the forked child before exec and calls only
+        // async-signal-safe functions (close, fork, read, kill, nanosleep, _exit).
+        unsafe {
+            cmd.pre_exec(move || {
+                death_watch(watch_raw, keep);
+                Ok(())
+            });
         }
         let child = cmd.spawn().map_err(|source| SuperviseError::Spawn {
             program: spec.argv[0].clone(),
             source,
         })?;
+        drop(cmd);
+        drop(watch_fd);
         let pgid = child.id() as libc::pid_t;
+        let copiers = vec![
+            output::Copier::start(out_r, out, spec.output_limit),
+            output::Copier::start(err_r, err, spec.output_limit),
+        ];
         Ok(Supervised {
             child,
             pgid,
             ended: None,
             stopped_by_us: false,
+            copiers,
+            _watch: watch_w,
         })
     }
 
@@ -193,6 +237,10 @@ impl Supervised {
         {
             self.ended = Some(Ended::from_status(s));
         }
+        // The group is gone: its output ends; the files complete.
+        for c in &mut self.copiers {
+            c.finish(Duration::from_secs(1));
+        }
         (
             self.ended.clone().unwrap_or(Ended::Exited(-1)),
             self.stopped_by_us,
@@ -208,5 +256,48 @@ impl Supervised {
 impl Drop for Supervised {
     fn drop(&mut self) {
         self.stop(Duration::from_millis(200));
+    }
+}
+
+/// In the forked child, before exec: forks the watcher of the child's process group (see
+/// the module docs). `watch` is the reading end of the death watch's pipe, `keep` the
+/// writing end, which only `hil` may hold (closed here in both processes).
+fn death_watch(watch: libc::c_int, keep: libc::c_int) {
+    // SAFETY: plain syscalls on descriptors this process owns; only async-signal-safe
+    // calls, as between fork and exec in a multithreaded program.
+    unsafe {
+        libc::close(keep);
+        match libc::fork() {
+            0 => {
+                // The watcher: in the child's process group (set before pre_exec runs).
+                // It holds nothing but its pipe, so that no other stream or socket of
+                // this run (or of another run spawning at the same time) waits for it.
+                let w = watch as libc::c_uint;
+                if w > 0 {
+                    libc::syscall(libc::SYS_close_range, 0u32, w - 1, 0u32);
+                }
+                libc::syscall(libc::SYS_close_range, w + 1, u32::MAX, 0u32);
+                let mut b = 0u8;
+                loop {
+                    let n = libc::read(watch, (&raw mut b).cast(), 1);
+                    if n >= 0 || *libc::__errno_location() != libc::EINTR {
+                        break;
+                    }
+                }
+                // EOF (hil is gone) or an error: the group goes.
+                libc::kill(0, libc::SIGTERM);
+                let second = libc::timespec {
+                    tv_sec: 1,
+                    tv_nsec: 0,
+                };
+                libc::nanosleep(&second, std::ptr::null_mut());
+                libc::kill(0, libc::SIGKILL);
+                libc::_exit(0);
+            }
+            _ => {
+                // The controller (or, if fork failed, still the controller, unwatched).
+                libc::close(watch);
+            }
+        }
     }
 }
