@@ -16,10 +16,13 @@
 //!
 //! Why a death watch: if `hil` itself is killed (SIGKILL, an OOM kill, a CI runner's
 //! timeout) it cannot stop anything, and a controller that ignores the bus would run on.
-//! Between fork and exec the controller forks a tiny watcher of its own group, which
-//! blocks reading a pipe only `hil` holds the writing end of: when `hil` is gone the read
-//! returns, and the watcher kills the group (SIGTERM, a second, SIGKILL). It does nothing
-//! but async-signal-safe calls, and dies with the group when `hil` stops it normally.
+//! Right after the spawn `hil` forks a tiny watcher into the controller's process group,
+//! which blocks reading a pipe only `hil` holds the writing end of: when `hil` is gone the
+//! read returns, and the watcher kills the group (SIGTERM, a second, SIGKILL). It does
+//! nothing but async-signal-safe calls, and dies with the group when `hil` stops it
+//! normally. It is `hil`'s own child, not the controller's, so that `hil` reaps it: a
+//! watcher orphaned to an init that does not reap (a container's) would leave a zombie
+//! in the group, and "the group is gone" would never hold.
 
 pub mod output;
 
@@ -120,8 +123,8 @@ pub struct Supervised {
     ended: Option<Ended>,
     stopped_by_us: bool,
     copiers: Vec<output::Copier>,
-    /// The writing end of the death watch's pipe: dropped, the watcher kills the group.
-    _watch: PipeWriter,
+    /// The death watch ([`DeathWatch`]), reaped in [`stop`](Self::stop).
+    watch: Option<DeathWatch>,
 }
 
 impl Supervised {
@@ -140,9 +143,6 @@ impl Supervised {
         };
         let (out_r, out_w) = pipe("stdout pipe")?;
         let (err_r, err_w) = pipe("stderr pipe")?;
-        let (watch_r, watch_w) = pipe("death watch")?;
-        let watch_fd: OwnedFd = watch_r.into();
-        let (watch_raw, keep) = (watch_fd.as_raw_fd(), watch_w.as_raw_fd());
         let mut cmd = Command::new(&spec.argv[0]);
         cmd.args(&spec.argv[1..])
             .envs(&spec.env)
@@ -153,21 +153,17 @@ impl Supervised {
         if let Some(c) = &spec.cwd {
             cmd.current_dir(c);
         }
-        // SAFETY: the closure runs in the forked child before exec and calls only
-        // async-signal-safe functions (close, fork, read, kill, nanosleep, _exit).
-        unsafe {
-            cmd.pre_exec(move || {
-                death_watch(watch_raw, keep);
-                Ok(())
-            });
-        }
         let child = cmd.spawn().map_err(|source| SuperviseError::Spawn {
             program: spec.argv[0].clone(),
             source,
         })?;
         drop(cmd);
-        drop(watch_fd);
         let pgid = child.id() as libc::pid_t;
+        // Without a watcher (no pipe, fork failed) the run still goes: only the case of
+        // `hil` being killed is left uncovered.
+        let watch = pipe("death watch")
+            .ok()
+            .and_then(|(r, w)| DeathWatch::fork(pgid, r, w));
         let copiers = vec![
             output::Copier::start(out_r, out, spec.output_limit),
             output::Copier::start(err_r, err, spec.output_limit),
@@ -178,7 +174,7 @@ impl Supervised {
             ended: None,
             stopped_by_us: false,
             copiers,
-            _watch: watch_w,
+            watch,
         })
     }
 
@@ -237,6 +233,9 @@ impl Supervised {
         {
             self.ended = Some(Ended::from_status(s));
         }
+        if let Some(w) = self.watch.take() {
+            w.reap();
+        }
         // The group is gone: its output ends; the files complete.
         for c in &mut self.copiers {
             c.finish(Duration::from_secs(1));
@@ -259,45 +258,88 @@ impl Drop for Supervised {
     }
 }
 
-/// In the forked child, before exec: forks the watcher of the child's process group (see
-/// the module docs). `watch` is the reading end of the death watch's pipe, `keep` the
-/// writing end, which only `hil` may hold (closed here in both processes).
-fn death_watch(watch: libc::c_int, keep: libc::c_int) {
-    // SAFETY: plain syscalls on descriptors this process owns; only async-signal-safe
-    // calls, as between fork and exec in a multithreaded program.
-    unsafe {
-        libc::close(keep);
-        match libc::fork() {
-            0 => {
-                // The watcher: in the child's process group (set before pre_exec runs).
-                // It holds nothing but its pipe, so that no other stream or socket of
-                // this run (or of another run spawning at the same time) waits for it.
-                let w = watch as libc::c_uint;
-                if w > 0 {
-                    libc::syscall(libc::SYS_close_range, 0u32, w - 1, 0u32);
-                }
-                libc::syscall(libc::SYS_close_range, w + 1, u32::MAX, 0u32);
-                let mut b = 0u8;
-                loop {
-                    let n = libc::read(watch, (&raw mut b).cast(), 1);
-                    if n >= 0 || *libc::__errno_location() != libc::EINTR {
-                        break;
-                    }
-                }
-                // EOF (hil is gone) or an error: the group goes.
-                libc::kill(0, libc::SIGTERM);
-                let second = libc::timespec {
-                    tv_sec: 1,
-                    tv_nsec: 0,
-                };
-                libc::nanosleep(&second, std::ptr::null_mut());
-                libc::kill(0, libc::SIGKILL);
-                libc::_exit(0);
-            }
-            _ => {
-                // The controller (or, if fork failed, still the controller, unwatched).
-                libc::close(watch);
+/// The watcher of a controller's process group (see the module docs): `hil`'s child, a
+/// member of the group, blocked on a pipe whose writing end only `hil` holds.
+#[derive(Debug)]
+struct DeathWatch {
+    pid: libc::pid_t,
+    /// Dropped (by `hil`'s death or by [`reap`](Self::reap)), the watcher's read returns.
+    _alive: PipeWriter,
+}
+
+impl DeathWatch {
+    /// Forks the watcher into group `pgid`. `None` if the fork failed.
+    fn fork(pgid: libc::pid_t, read: std::io::PipeReader, write: PipeWriter) -> Option<Self> {
+        let read: OwnedFd = read.into();
+        let fd = read.as_raw_fd();
+        // SAFETY: `hil` is multithreaded, so the child calls only async-signal-safe
+        // functions (setpgid, prctl, sigaction, close_range, read, kill, nanosleep, _exit)
+        // on descriptors and memory it owns, and never returns.
+        match unsafe { libc::fork() } {
+            0 => unsafe { watch(pgid, fd) },
+            -1 => None,
+            pid => {
+                // SAFETY: the same call as in the child, from our side too, so that the
+                // watcher is in the group before anyone looks (the controller's grants).
+                unsafe { libc::setpgid(pid, pgid) };
+                Some(DeathWatch { pid, _alive: write })
             }
         }
+    }
+
+    /// After the group was killed: kills the watcher itself too (had it not joined the
+    /// group, it would otherwise wake on the closed pipe and take a second to end) and
+    /// reaps it.
+    fn reap(self) {
+        let pid = self.pid;
+        drop(self);
+        let mut status = 0;
+        // SAFETY: kill and waitpid on our own child, not yet reaped (its pid is not reused).
+        unsafe { libc::kill(pid, libc::SIGKILL) };
+        while unsafe { libc::waitpid(pid, &mut status, 0) } == -1
+            && std::io::Error::last_os_error().raw_os_error() == Some(libc::EINTR)
+        {}
+    }
+}
+
+/// The watcher's whole life, in the forked child of a multithreaded `hil`: joins group
+/// `pgid`, waits for EOF on `fd`, then kills the group.
+///
+/// # Safety
+/// Only in the child of `fork`; `fd` the reading end of the watch pipe.
+unsafe fn watch(pgid: libc::pid_t, fd: libc::c_int) -> ! {
+    // SAFETY: see the caller; only async-signal-safe calls.
+    unsafe {
+        libc::setpgid(0, pgid);
+        // Named so that the real-time grants leave it out.
+        libc::prctl(libc::PR_SET_NAME, c"hil-deathwatch".as_ptr());
+        // The SIGTERM it sends to its group must not end it before its SIGKILL.
+        let mut ignore: libc::sigaction = std::mem::zeroed();
+        ignore.sa_sigaction = libc::SIG_IGN;
+        libc::sigaction(libc::SIGTERM, &ignore, std::ptr::null_mut());
+        libc::sigaction(libc::SIGINT, &ignore, std::ptr::null_mut());
+        // It holds nothing but its pipe, so that no stream, socket or other run's pipe
+        // waits for it (the test reading hil's stderr to its end, say).
+        let w = fd as libc::c_uint;
+        if w > 0 {
+            libc::syscall(libc::SYS_close_range, 0u32, w - 1, 0u32);
+        }
+        libc::syscall(libc::SYS_close_range, w + 1, u32::MAX, 0u32);
+        let mut b = 0u8;
+        loop {
+            let n = libc::read(fd, (&raw mut b).cast(), 1);
+            if n >= 0 || *libc::__errno_location() != libc::EINTR {
+                break;
+            }
+        }
+        // EOF (hil is gone) or an error: the group goes.
+        libc::kill(-pgid, libc::SIGTERM);
+        let second = libc::timespec {
+            tv_sec: 1,
+            tv_nsec: 0,
+        };
+        libc::nanosleep(&second, std::ptr::null_mut());
+        libc::kill(-pgid, libc::SIGKILL);
+        libc::_exit(0);
     }
 }
