@@ -2,7 +2,7 @@
 """A bucket controller written with python-can and cantools: a proportional position
 controller with velocity feed-forward, speaking nothing but the bench's CAN protocol.
 
-It is the Python twin of harness/examples/p_controller.rs, and what a team that writes
+It is the Python twin of hil_engine/examples/p_controller.rs, and what a team that writes
 its controllers in Python would write. It joins the bus through socketcand:
 
     can.Bus(interface="socketcand", host=HOST, port=PORT, channel=CHANNEL)
@@ -15,7 +15,7 @@ DBC's end-to-end protection: byte 0 is a CRC-8/SAE-J1850 over the data id (CAN i
 byte first) and bytes 1.., bits 8..11 an alive counter, +1 modulo 16 per transmission of
 each message.
 
-The tick contract (docs/scenario.md, harness/src/runner.rs): send a Ctrl_Heartbeat after
+The tick contract (docs/scenario.md, hil_engine/src/runner/mod.rs): send a Ctrl_Heartbeat after
 joining; on each Sync, once that tick's Bucket_Motion and the complete reference
 (Bucket_Ref and Bucket_RefDyn with the same alive counter) are in, compute
 

@@ -1,7 +1,7 @@
 //! A third-party-style bucket controller: proportional position control with velocity
 //! feed-forward, speaking nothing but the bench's CAN protocol.
 //!
-//! It depends on `bench_can` only — not on the harness — which is the point: a team's
+//! It depends on `bench_can` and `can_matrix` only — not on the harness — which is the point: a team's
 //! own controller talks to `hil run` the way it would talk to the bench.
 //!
 //! ```text

@@ -351,6 +351,16 @@ pub struct PeriodStats {
     /// Received messages: how often nothing came for the message's timeout.
     #[serde(default)]
     pub timeouts: u64,
+    /// Received messages: frames dropped for a CRC mismatch of the message's profile.
+    #[serde(default)]
+    pub crc_errors: u64,
+    /// Received messages: good frames whose counter showed a gap, a repetition or a
+    /// reordering.
+    #[serde(default)]
+    pub counter_errors: u64,
+    /// Received messages: frames inferred lost from the counter.
+    #[serde(default)]
+    pub lost: u64,
 }
 
 /// Running interval statistics of one (sender, id) (Welford's mean and variance).
@@ -497,6 +507,9 @@ impl PeriodRecorder {
                     cycle_us: self.cycles.get(&word).copied(),
                     gaps: iv.gaps,
                     timeouts: 0,
+                    crc_errors: 0,
+                    counter_errors: 0,
+                    lost: 0,
                 }
             })
             .collect()

@@ -19,12 +19,13 @@ use crate::metrics::{Latency, PeriodStats, TrackingMetrics, TrackingRecorder};
 use crate::scenario::{Mode, Scenario};
 use crate::types::{BadFrames, FaultEvent};
 
-/// Version of the `report.json` schema. 1.3 added the per-id cycle times, gaps and
+/// Version of the `report.json` schema. 1.4 added `realtime.controller_processes[]` and
+/// the per-message CRC and counter errors of `can.periods[]`. 1.3 added the per-id cycle times, gaps and
 /// timeouts of `can.periods[]`. 1.1 added (additively) per-step metrics
 /// (`steps[]`, `rise_time_s`, `overshoot_mm`), `command_total_variation_v_per_s`,
 /// `can.periods[]`, `can.periods_untracked_frames`, `can.safe_state_trips` and the
 /// criteria on them.
-pub const SCHEMA_VERSION: &str = "1.3";
+pub const SCHEMA_VERSION: &str = "1.4";
 
 /// What a run gives back: its [`Report`] (what `report.json` holds), the in-memory
 /// [`Evidence`] behind it, and where its files are. Callers take what they need from
@@ -62,6 +63,9 @@ pub enum Verdict {
     Aborted,
     /// The controller crashed, exited, never started or went silent.
     ControllerFault,
+    /// The harness could not go on: the plant failed to integrate a step (its parameters
+    /// make it diverge). The report says where and why, up to that tick.
+    InternalError,
 }
 
 impl Verdict {
@@ -71,6 +75,7 @@ impl Verdict {
             Verdict::Pass => 0,
             Verdict::Fail => 1,
             Verdict::ControllerFault => 3,
+            Verdict::InternalError => 4,
             Verdict::Aborted => 130,
         }
     }
@@ -81,6 +86,7 @@ impl Verdict {
             Verdict::Fail => "fail",
             Verdict::Aborted => "aborted",
             Verdict::ControllerFault => "controller_fault",
+            Verdict::InternalError => "internal_error",
         }
     }
 }

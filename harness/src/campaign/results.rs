@@ -554,7 +554,7 @@ fn markdown(
 
     let mut worst: Vec<&(&PlannedRun, &RunResult)> = done.iter().collect();
     let rank = |r: &RunResult| match r.verdict.as_str() {
-        "error" => 0,
+        "error" | "internal_error" => 0,
         "controller_fault" => 1,
         "aborted" => 2,
         "fail" => 3,

@@ -260,7 +260,7 @@ pub fn run(spec: &PaperSpec, stop: Option<&AtomicBool>) -> Result<Comparison, Pa
         // A controller fault leaves nothing to compare: whatever the run measured before
         // it ended is not the controller's tracking.
         let metrics = match rep.verdict {
-            Verdict::ControllerFault => None,
+            Verdict::ControllerFault | Verdict::InternalError => None,
             _ => rep.cylinders.get(CYLINDER).map(|m| m.metrics.clone()),
         };
         Ok(Entry {

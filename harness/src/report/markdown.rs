@@ -287,22 +287,28 @@ pub fn markdown(outcome: &Outcome) -> String {
     }
     if !c.periods.is_empty() {
         s.push_str(
-            "\n### Period and jitter per id\n\n| from | id | message | frames | mean period µs | std µs | min µs | max µs | jitter µs |\n\
-             |---|---|---|---:|---:|---:|---:|---:|---:|\n",
+            "\n### Period and jitter per id\n\n| from | id | message | frames | cycle ms | mean period µs | std µs | min µs | max µs | jitter µs | gaps | timeouts | CRC errors | counter errors |\n\
+             |---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
         );
         for p in &c.periods {
             let _ = writeln!(
                 s,
-                "| {} | `{}` | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+                "| {} | `{}` | {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} | {} | {} |",
                 p.source.as_str(),
                 p.id,
-                p.name.as_deref().unwrap_or("(not a bench id)"),
+                p.name.as_deref().unwrap_or("(not in the matrix)"),
                 p.frames,
+                p.cycle_us
+                    .map_or("".to_string(), |c| format!("{}", c / 1e3)),
                 p.period_mean_us,
                 p.period_std_us,
                 p.period_min_us,
                 p.period_max_us,
-                p.jitter_us
+                p.jitter_us,
+                p.gaps,
+                p.timeouts,
+                p.crc_errors,
+                p.counter_errors
             );
         }
         if c.periods_untracked_frames > 0 {

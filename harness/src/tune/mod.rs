@@ -848,7 +848,9 @@ impl Evaluator<'_> {
                     .sum::<Option<f64>>();
                 match report.verdict {
                     Verdict::Aborted => return Err(TuneError::Aborted),
-                    Verdict::ControllerFault => EvalStatus::Penalised(report.reason.clone()),
+                    Verdict::ControllerFault | Verdict::InternalError => {
+                        EvalStatus::Penalised(report.reason.clone())
+                    }
                     Verdict::Pass | Verdict::Fail => EvalStatus::Completed,
                 }
             }

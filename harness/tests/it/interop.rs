@@ -23,7 +23,7 @@ use crate::common::{
 const T: Duration = Duration::from_secs(180);
 
 /// `$HIL_PYTHON`, or `None` after printing why the test does nothing.
-fn python(test: &str) -> Option<PathBuf> {
+pub(crate) fn python(test: &str) -> Option<PathBuf> {
     match std::env::var_os("HIL_PYTHON").filter(|p| !p.is_empty()) {
         Some(p) => Some(PathBuf::from(p)),
         None => {

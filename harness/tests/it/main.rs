@@ -11,6 +11,8 @@ mod faults;
 mod golden;
 mod identify;
 mod interop;
+mod limits;
+mod mobile;
 mod paper;
 mod realtime;
 mod report_md;

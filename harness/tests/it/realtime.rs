@@ -278,3 +278,59 @@ fn a_socketcan_bus_that_cannot_be_opened_is_invalid_input_and_starts_nothing() {
         assert!(!out.join("report.json").exists());
     }
 }
+
+/// Regression (issue 20): with a launcher between `hil` and the controller (a script, or
+/// `hil bus socketcand --exec`), the priority went to the launcher's main thread, reset
+/// on fork, and the process that controls ran unprioritised while the report said
+/// "granted". Now every process of the controller's group gets the grants, and the report
+/// says, per process, what it has.
+#[test]
+fn every_process_of_the_controllers_group_gets_the_grants_and_the_report_says_so() {
+    let tmp = tempfile::tempdir().unwrap();
+    let wrapper = tmp.path().join("launcher.sh");
+    std::fs::write(
+        &wrapper,
+        format!(
+            "#!/bin/sh\n{} --bus \"$1\" &\nwait\n",
+            crate::common::p_controller().display()
+        ),
+    )
+    .unwrap();
+    std::fs::set_permissions(
+        &wrapper,
+        std::os::unix::fs::PermissionsExt::from_mode(0o755),
+    )
+    .unwrap();
+    let sc = step(tmp.path(), "duration = 1.0\nmode = \"realtime\"");
+    let out = tmp.path().join("run");
+    let d = crate::common::hil_run(&sc, &out, &format!("{} {{bus}}", wrapper.display()), &[]);
+    d.assert_code(0);
+    let r = report(&out);
+    let rt = &r["realtime"];
+    let refused = field_strs(&rt["refused"], "what");
+    if refused.contains(&"controller_sched_fifo") {
+        eprintln!("SCHED_FIFO refused here (not root, no CAP_SYS_NICE): {rt}");
+        return;
+    }
+    let procs = rt["controller_processes"]
+        .as_array()
+        .expect("controller_processes");
+    let names: Vec<&str> = procs
+        .iter()
+        .map(|p| p["command"].as_str().unwrap())
+        .collect();
+    assert!(names.contains(&"p_controller"), "{names:?}");
+    assert!(
+        names.contains(&"launcher.sh") || names.contains(&"sh"),
+        "{names:?}"
+    );
+    assert!(!names.contains(&"hil-deathwatch"), "{names:?}");
+    for p in procs {
+        assert_eq!(p["priority"], 70, "{p}");
+        assert_eq!(p["fifo_threads"], p["threads"], "{p}");
+        if let Some(cpu) = rt["granted"]["controller_cpu"].as_u64() {
+            assert_eq!(p["cpus"], serde_json::json!([cpu]), "{p}");
+        }
+    }
+    assert_eq!(rt["granted"]["controller_priority"], 70);
+}

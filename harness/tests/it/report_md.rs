@@ -60,7 +60,7 @@ fn a_run_writes_report_md_with_charts_of_its_own_data() {
     let d = hil_run_p(&sc, &out, &[]);
     d.assert_code(0);
     let r = report(&out);
-    assert_eq!(r["schema_version"], "1.3");
+    assert_eq!(r["schema_version"], "1.4");
 
     // report.json: the new figures.
     let b = &r["cylinders"]["bucket"];
@@ -326,7 +326,7 @@ fn bad_limits_and_a_disturbance_above_nyquist_are_invalid_input() {
         (
             "md_nyquist",
             "[reference.bucket]\nkind = \"step\"\nfrom = 0.05\nto = 0.1\n\n[disturbance.bucket]\nkind = \"random\"\nstd = 10.0\nhigh_hz = 300.0\n",
-            "disturbance.bucket.high_hz: 300 Hz is above the Nyquist frequency of the control period, 250 Hz",
+            "disturbance.bucket.high_hz: 300 Hz: must be below the Nyquist frequency of the control period, 250 Hz",
         ),
         (
             "md_trapezoid",

@@ -17,6 +17,7 @@
 //!
 //! User documentation: `docs/realtime.md`.
 
+pub mod group;
 pub mod pacing;
 pub mod sched;
 pub mod stats;
@@ -212,6 +213,7 @@ impl Clock {
         controller_cpu: Option<usize>,
         controller_priority: Option<i32>,
         mut refused: Vec<Refusal>,
+        controller_processes: Vec<group::ProcessGrant>,
         latency_us: &[f64],
     ) -> RealtimeReport {
         let mut granted = self.applied.granted.clone();
@@ -221,7 +223,9 @@ impl Clock {
         let spin_us = self.pacer.spin().as_secs_f64() * 1e6;
         let times = self.times;
         drop(self.applied);
-        RealtimeReport::new(spin_us, granted, refused, &times, latency_us)
+        let mut report = RealtimeReport::new(spin_us, granted, refused, &times, latency_us);
+        report.controller_processes = controller_processes;
+        report
     }
 }
 

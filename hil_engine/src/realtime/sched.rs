@@ -133,12 +133,15 @@ fn refusal(what: &'static str, err: std::io::Error) -> Refusal {
 
 /// The CPUs this process may run on (`sched_getaffinity`), ascending.
 pub fn allowed_cpus() -> Vec<usize> {
-    let Ok(set) = sched_getaffinity(Pid::from_raw(0)) else {
-        return vec![0];
-    };
-    (0..CpuSet::count())
+    cpus_of(0).unwrap_or_else(|_| vec![0])
+}
+
+/// The CPUs process or thread `pid` (0: the calling thread) may run on, ascending.
+pub fn cpus_of(pid: libc::pid_t) -> std::io::Result<Vec<usize>> {
+    let set = sched_getaffinity(Pid::from_raw(pid))?;
+    Ok((0..CpuSet::count())
         .filter(|&c| set.is_set(c).unwrap_or(false))
-        .collect()
+        .collect())
 }
 
 /// The set of `cpus`; `EINVAL` for one beyond the set's size.

@@ -84,6 +84,11 @@ pub struct RealtimeReport {
     pub granted: Granted,
     /// What it refused, with errno.
     pub refused: Vec<Refusal>,
+    /// Per process of the controller's group: the CPUs and `SCHED_FIFO` priority it had
+    /// once it answered, read back from the kernel (what really reached the process
+    /// that controls, also behind a launcher).
+    #[serde(default)]
+    pub controller_processes: Vec<super::group::ProcessGrant>,
     /// Harness cycle lateness: wake-up minus deadline, µs.
     pub cycle_lateness_us: Latency,
     /// Ticks that started more than one period after their deadline.
@@ -115,6 +120,7 @@ impl RealtimeReport {
             spin_us,
             granted,
             refused,
+            controller_processes: Vec::new(),
             cycle_lateness_us: Latency::from_samples(&t.lateness_us),
             ticks_late_by_a_period: t.ticks_late_by_a_period,
             plant_step_us: Latency::from_samples(&t.step_us),

@@ -25,6 +25,7 @@ impl<B: RunBus> Run<'_, B> {
                 self.grants.cpu,
                 self.grants.priority,
                 std::mem::take(&mut self.grants.refused),
+                std::mem::take(&mut self.grants.processes),
                 &self.counters.latency_us,
             )
         });
@@ -53,6 +54,7 @@ impl<B: RunBus> Run<'_, B> {
             },
             End::Aborted => Some((Verdict::Aborted, "aborted by a signal".to_string())),
             End::ControllerFault(why) => Some((Verdict::ControllerFault, why.clone())),
+            End::PlantFailed(why) => Some((Verdict::InternalError, why.clone())),
         };
         let cylinders = self
             .prepared
@@ -126,7 +128,7 @@ impl<B: RunBus> Run<'_, B> {
         Ok(())
     }
 
-    /// The per-id figures, with each received message's timeouts.
+    /// The per-id figures, with each received message's timeouts, CRC and counter errors.
     fn period_stats(&self) -> Vec<crate::metrics::PeriodStats> {
         let binding = &self.wiring.loaded.binding;
         let mut stats = self.periods.stats(&binding.dbc);
@@ -139,7 +141,11 @@ impl<B: RunBus> Run<'_, B> {
                 .iter()
                 .position(|m| s.name.as_deref() == Some(binding.rx_def(m).name()))
             {
-                s.timeouts = self.counters.monitor.counts(m).timeouts;
+                let counts = self.counters.monitor.counts(m);
+                s.timeouts = counts.timeouts;
+                s.counter_errors = counts.counter_errors;
+                s.lost = counts.lost;
+                s.crc_errors = self.counters.crc_errors_of(m);
             }
         }
         stats

@@ -29,6 +29,9 @@ pub(super) struct Counters {
     /// Frames from other nodes on the bus (an operator's E-stop, a bus monitor, ...).
     pub(super) frames_from_others: u64,
     pub(super) bad: BadFrames,
+    /// CRC mismatches per received message (index into the binding's `rx`), for the
+    /// report's `can.periods[]`; grown as messages show up.
+    crc_errors_by_rx: Vec<u64>,
     pub(super) latency_us: Vec<f64>,
     /// Per received message: its counter, when it last came, whether it is stale.
     pub(super) monitor: RxMonitor,
@@ -48,6 +51,7 @@ impl Counters {
             frames_from_controller: 0,
             frames_from_others: 0,
             bad: BadFrames::default(),
+            crc_errors_by_rx: Vec::new(),
             latency_us: Vec::with_capacity(ticks as usize),
             monitor,
             events: Vec::new(),
@@ -55,6 +59,11 @@ impl Counters {
             send_errors: 0,
             sensor_withheld: 0,
         }
+    }
+
+    /// CRC mismatches of received message `m`.
+    pub(super) fn crc_errors_of(&self, m: usize) -> u64 {
+        self.crc_errors_by_rx.get(m).copied().unwrap_or(0)
     }
 
     /// Records an event of `kind` at `t_s` with nothing but its detail.
@@ -141,6 +150,12 @@ impl Counters {
                     }
                     RxError::Crc { .. } => {
                         self.bad.crc_errors += 1;
+                        if let Some(m) = received {
+                            if self.crc_errors_by_rx.len() <= m {
+                                self.crc_errors_by_rx.resize(m + 1, 0);
+                            }
+                            self.crc_errors_by_rx[m] += 1;
+                        }
                         "crc_error"
                     }
                     RxError::OutOfRange { .. } => {
@@ -236,6 +251,8 @@ pub(super) struct Watch {
     pub(super) last_heartbeat_tick: u64,
     /// The tick the watchdog put the plant in its safe state.
     pub(super) safe_since: Option<u64>,
+    /// Why (the watchdog's words), for the run's end.
+    pub(super) safe_reason: String,
     /// The E-stop, once latched.
     pub(super) estop: Option<EStopLatch>,
 }

@@ -31,10 +31,10 @@
 //!
 //! 1. the bus clock is set to `k * period` (virtual time: every frame of the tick is
 //!    stamped from it plus its modelled wire time, so logs repeat bit for bit);
-//! 2. the plant's frames go out, `Sync` first (tick `k`, period), then `Plant_Status`,
-//!    each cylinder's `Motion` and `Pressure` (from `plant.outputs()`, the sensor view),
-//!    then the reference of tick `k` (`Ref` + `RefDyn`, or `Ref_All` with three
-//!    cylinders);
+//! 2. the plant's frames go out: the binding's messages due at this tick, in the binding's
+//!    order, the tick message first under pacing (with the default bench binding:
+//!    `Sync`, `Plant_Status`, each cylinder's `Motion` and `Pressure` from
+//!    `plant.outputs()`, the sensor view, then the reference of tick `k`);
 //! 3. the runner waits, up to the response timeout on the wall clock, for the
 //!    controller's `Valve_Cmd`, decoded through the DBC with its CRC, length and ranges
 //!    checked. Everything else the controller sends on the way is logged and checked
@@ -209,6 +209,8 @@ enum End {
     Completed,
     Aborted,
     ControllerFault(String),
+    /// The plant failed to step: the run stops there, its report says why.
+    PlantFailed(String),
 }
 
 /// Runs a prepared scenario in its mode (real time with its `[realtime]` settings); writes

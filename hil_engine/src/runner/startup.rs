@@ -20,49 +20,52 @@ use can_matrix::interaction::{RxMonitor, TxSchedule};
 use super::inbound::{Counters, Watch};
 use super::{End, Run, RunBus, RunError, RunOptions, recorded_outputs};
 use crate::metrics::{PeriodRecorder, TrackingRecorder};
+use crate::realtime::group::{self, ProcessGrant};
 use crate::realtime::{self, RealtimeOptions, Refusal};
 use crate::record::Recorder;
 use crate::scenario::{Mode, Prepared};
 use crate::supervise::{ControllerSpec, Supervised};
 use crate::types::CylinderRow;
 
-/// What the controller process was granted in real time (`None`: not asked for, or
-/// refused), and what was refused, for the report's `realtime` section.
+/// What the controller was granted in real time (`None`: not asked for, or refused),
+/// what was refused, and what each process of its group has, for the report's
+/// `realtime` section.
+#[derive(Default)]
 pub(super) struct Grants {
-    /// The CPU it is pinned to.
+    /// The CPU its processes are pinned to.
     pub(super) cpu: Option<usize>,
-    /// Its `SCHED_FIFO` priority.
+    /// Their `SCHED_FIFO` priority.
     pub(super) priority: Option<i32>,
     /// The requests the kernel refused, with why.
     pub(super) refused: Vec<Refusal>,
+    /// Per process of the controller's group, what it has.
+    pub(super) processes: Vec<ProcessGrant>,
 }
 
 impl Grants {
-    /// In real time, asks for the controller's CPU and priority of `rt_opts`; in lockstep
-    /// asks for nothing.
+    /// In real time, gives every process of the controller's group (led by `ctrl`) the
+    /// CPU and priority of `rt_opts` ([`group`]); in lockstep asks for nothing.
     fn ask(ctrl: &Supervised, rt_opts: &RealtimeOptions, realtime: bool) -> Grants {
-        let mut refused: Vec<Refusal> = Vec::new();
-        // In real time, the controller gets a CPU of its own (the harness takes another).
-        let mut cpu = None;
-        if let Some(c) = rt_opts.request.controller_cpu.filter(|_| realtime) {
-            match ctrl.pin(c) {
-                Ok(()) => cpu = Some(c),
-                Err(e) => refused.push(Refusal::from_io("controller_cpu", e)),
-            }
+        if !realtime {
+            return Grants::default();
         }
-        // ... and a real-time priority below the harness's: on a loaded machine a
-        // controller on the normal scheduler misses deadlines whatever the harness does.
-        let mut priority = None;
-        if let Some(prio) = rt_opts.request.controller_priority.filter(|_| realtime) {
-            match ctrl.set_fifo(prio) {
-                Ok(()) => priority = Some(prio),
-                Err(e) => refused.push(Refusal::from_io("controller_sched_fifo", e)),
-            }
-        }
+        // The controller gets a CPU of its own (the harness takes another) and a real-time
+        // priority below the harness's: on a loaded machine a controller on the normal
+        // scheduler misses deadlines whatever the harness does.
+        let (cpu, prio) = (
+            rt_opts.request.controller_cpu,
+            rt_opts.request.controller_priority,
+        );
+        let (processes, refused) = group::apply(ctrl.pid() as i32, cpu, prio);
+        let got = |what: &str| !refused.iter().any(|r| r.what == what);
         Grants {
-            cpu,
-            priority,
+            cpu: cpu.filter(|_| got("controller_cpu")),
+            priority: prio.filter(|_| {
+                got("controller_sched_fifo")
+                    && processes.iter().all(|p| p.fifo_threads == p.threads)
+            }),
             refused,
+            processes,
         }
     }
 }
@@ -103,7 +106,6 @@ impl<'a, B: RunBus> Run<'a, B> {
             output_limit: crate::supervise::output::DEFAULT_OUTPUT_LIMIT,
         };
         let ctrl = Supervised::spawn(&spec, &prepared.out_dir)?;
-        let grants = Grants::ask(&ctrl, rt_opts, realtime);
 
         let period = sc.period;
         let ticks = prepared.scenario.ticks();
@@ -138,7 +140,7 @@ impl<'a, B: RunBus> Run<'a, B> {
             ticks,
             response,
             miss_window,
-            grants,
+            grants: Grants::default(),
             wall_start: now,
             tick_loop_start: now,
             k: 0,
@@ -164,6 +166,10 @@ impl<'a, B: RunBus> Run<'a, B> {
             prepared,
         };
         let end = run.handshake()?;
+        // Once it answered, its processes exist: each gets the grants.
+        if end.is_none() {
+            run.grants = Grants::ask(&run.ctrl, rt_opts, realtime);
+        }
         run.start_clock(rt_opts, end.is_none());
         run.tick_loop_start = Instant::now();
         Ok((run, end))

@@ -26,8 +26,18 @@ impl<B: RunBus> Run<'_, B> {
     /// Ticks from `self.k` to the last, or until the run ends early.
     pub(super) fn tick_loop(&mut self) -> Result<End, RunError> {
         while self.k < self.ticks {
-            if let Some(end) = self.tick()? {
-                return Ok(end);
+            match self.tick() {
+                Ok(Some(end)) => return Ok(end),
+                Ok(None) => {}
+                // A plant that diverges (its parameters, not the harness) still gets its
+                // run written: the logs up to this tick, the report with the reason.
+                Err(RunError::Plant(e)) => {
+                    let t = self.k as f64 * self.period;
+                    let what = format!("the plant failed to step at t = {t:.3} s: {e}");
+                    self.counters.event(t, "plant_failure", what.clone());
+                    return Ok(End::PlantFailed(what));
+                }
+                Err(e) => return Err(e),
             }
         }
         Ok(End::Completed)
@@ -284,8 +294,13 @@ impl<B: RunBus> Run<'_, B> {
                     "{} consecutive deadline misses",
                     counters.consecutive_misses
                 ))
-            } else if self.wiring.heartbeat.is_some() && silent > limits.heartbeat_timeout_s + 1e-12
+            } else if self.wiring.pacing.is_some()
+                && self.wiring.heartbeat.is_some()
+                && silent > limits.heartbeat_timeout_s + 1e-12
             {
+                // Paced: the heartbeat is watched tick by tick. A free-running controller's
+                // heartbeat message times out by its binding timeout (`stale` above), as
+                // its cycle time may well exceed `heartbeat_timeout_s`.
                 Some(format!("no heartbeat for {silent:.3} s"))
             } else {
                 stale
@@ -293,15 +308,17 @@ impl<B: RunBus> Run<'_, B> {
             if let Some(why) = why {
                 counters.event(t, "safe_state", format!("watchdog: {why}; valves centred"));
                 self.watch.safe_since = Some(k);
+                self.watch.safe_reason = format!("{why} at t = {t:.3} s");
             }
         } else if self
             .watch
             .safe_since
             .is_some_and(|s| (k - s) as f64 * period >= SAFE_STATE_HOLD_S)
         {
-            return Some(End::ControllerFault(
-                "safe state: the controller went silent".into(),
-            ));
+            return Some(End::ControllerFault(format!(
+                "safe state: {}",
+                self.watch.safe_reason
+            )));
         }
         None
     }

@@ -424,12 +424,32 @@ impl Scenario {
         let mut v = Validator::new();
         if file.name.trim().is_empty()
             || file.name.contains('/')
+            || file.name.contains('\0')
             || file.name.chars().any(char::is_whitespace)
         {
             v.fail("name", "must be a non-empty name without spaces or `/`");
+        } else if file.name.len() > MAX_NAME_BYTES {
+            // The default run directory is `<name>-<UTC time>`: within NAME_MAX (255).
+            v.fail(
+                "name",
+                format!(
+                    "{} bytes: at most {MAX_NAME_BYTES} (the run directory's name holds it and a time stamp)",
+                    file.name.len()
+                ),
+            );
         }
         v.positive("period", file.period);
         v.positive("duration", file.duration);
+        let ticks = (file.duration / file.period).round();
+        if file.period > 0.0 && file.duration > 0.0 && ticks > MAX_TICKS {
+            v.fail(
+                "duration",
+                format!(
+                    "{} s at a period of {} s is {ticks:.3e} ticks; a run has at most {MAX_TICKS:.0e} (shorten it or lengthen the period)",
+                    file.duration, file.period
+                ),
+            );
+        }
         if file.period > 1.048_575 {
             v.fail(
                 "period",
@@ -440,9 +460,38 @@ impl Scenario {
             if file.controller.command.is_empty() || file.controller.command[0].is_empty() {
                 v.fail("command", "must name a program: [\"prog\", \"arg\", ...]");
             }
-            v.positive("startup_timeout_s", file.controller.startup_timeout_s);
-            v.positive("response_timeout_s", file.controller.response_timeout_s);
-            v.positive("heartbeat_timeout_s", file.controller.heartbeat_timeout_s);
+            timeout(v, "startup_timeout_s", file.controller.startup_timeout_s);
+            timeout(v, "response_timeout_s", file.controller.response_timeout_s);
+            timeout(
+                v,
+                "heartbeat_timeout_s",
+                file.controller.heartbeat_timeout_s,
+            );
+            if file.controller.command_delay_ticks > MAX_COMMAND_DELAY_TICKS {
+                v.fail(
+                    "command_delay_ticks",
+                    format!(
+                        "{} ticks: at most {MAX_COMMAND_DELAY_TICKS}",
+                        file.controller.command_delay_ticks
+                    ),
+                );
+            }
+            // exec(2) takes C strings: a NUL would end the run as a spawn failure.
+            for (i, a) in file.controller.command.iter().enumerate() {
+                if a.contains('\0') {
+                    v.fail(&format!("command[{i}]"), "contains a NUL byte");
+                }
+            }
+            for (k, val) in &file.controller.env {
+                if k.is_empty() || k.contains('=') || k.contains('\0') {
+                    v.fail(
+                        &format!("env.{k}"),
+                        "an environment variable's name must be non-empty, without `=` or NUL",
+                    );
+                } else if val.contains('\0') {
+                    v.fail(&format!("env.{k}"), "the value contains a NUL byte");
+                }
+            }
             if file.controller.max_consecutive_misses == 0 {
                 v.fail("max_consecutive_misses", "must be >= 1");
             }
@@ -469,11 +518,13 @@ impl Scenario {
                 v.section(name, |v| {
                     d.validate(v);
                     let nyquist = 0.5 / file.period;
-                    if d.max_frequency_hz() > nyquist {
+                    // At Nyquist a sine is sampled at its zeros (or not at all told apart
+                    // from its alias): the band must lie below it.
+                    if d.max_frequency_hz() >= nyquist {
                         v.fail(
                             "high_hz",
                             format!(
-                                "{} Hz is above the Nyquist frequency of the control period, {nyquist} Hz",
+                                "{} Hz: must be below the Nyquist frequency of the control period, {nyquist} Hz",
                                 d.max_frequency_hz()
                             ),
                         );
@@ -578,6 +629,16 @@ impl Scenario {
                 return Err(ScenarioError::Flag {
                     flag: "--duration",
                     message: format!("must be > 0, got {d}"),
+                });
+            }
+            let ticks = (d / self.file.period).round();
+            if ticks > MAX_TICKS {
+                return Err(ScenarioError::Flag {
+                    flag: "--duration",
+                    message: format!(
+                        "{d} s at the scenario's period of {} s is {ticks:.3e} ticks; a run has at most {MAX_TICKS:.0e}",
+                        self.file.period
+                    ),
                 });
             }
             self.file.duration = d;
@@ -819,6 +880,31 @@ impl Scenario {
 /// The bench's cylinders, in the order its protocol, `signals.csv` and the random loads'
 /// streams have always had them.
 const BENCH_CYLINDERS: [&str; 3] = ["bucket", "arm", "boom"];
+
+/// The longest scenario name, bytes.
+pub const MAX_NAME_BYTES: usize = 200;
+
+/// The longest timeout a scenario may set, s (one day): a wait must be representable as
+/// a `Duration` after an `Instant`, and a run that waits longer hangs in all but name.
+pub const MAX_TIMEOUT_S: f64 = 86_400.0;
+
+/// The most ticks one run may have (10^8: 55.6 h of simulated time at the bench's 2 ms).
+/// A run sizes per-tick buffers by its ticks, and `hil check` walks them.
+pub const MAX_TICKS: f64 = 1e8;
+
+/// The longest command delay, ticks: each tick in flight is a buffered command.
+pub const MAX_COMMAND_DELAY_TICKS: u32 = 10_000;
+
+/// Checks a timeout field: > 0 and at most [`MAX_TIMEOUT_S`].
+fn timeout(v: &mut Validator, field: &str, value: f64) {
+    v.positive(field, value);
+    if value.is_finite() && value > MAX_TIMEOUT_S {
+        v.fail(
+            field,
+            format!("{value:e} s: a timeout must be at most {MAX_TIMEOUT_S} s (one day)"),
+        );
+    }
+}
 
 /// A cylinder's place in a run: the bench's three first, in their order, then the
 /// plant's others in the order it declares their valve commands.
