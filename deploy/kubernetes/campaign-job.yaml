@@ -50,6 +50,34 @@ spec:
         - name: results
           persistentVolumeClaim: {claimName: hil-campaign-results}
 ---
+# The merge's init container waits on the shards' Job with `kubectl wait`: it may read Jobs
+# in this namespace, nothing else.
+apiVersion: v1
+kind: ServiceAccount
+metadata:
+  name: hil-campaign-watcher
+---
+apiVersion: rbac.authorization.k8s.io/v1
+kind: Role
+metadata:
+  name: hil-campaign-watcher
+rules:
+  - apiGroups: [batch]
+    resources: [jobs]
+    verbs: [get, list, watch]
+---
+apiVersion: rbac.authorization.k8s.io/v1
+kind: RoleBinding
+metadata:
+  name: hil-campaign-watcher
+subjects:
+  - kind: ServiceAccount
+    name: hil-campaign-watcher
+roleRef:
+  apiGroup: rbac.authorization.k8s.io
+  kind: Role
+  name: hil-campaign-watcher
+---
 # The merge: waits for the shards (an init container polls the Job), then writes
 # campaign.csv, campaign.json, summary.md and junit.xml into the same directory.
 apiVersion: batch/v1

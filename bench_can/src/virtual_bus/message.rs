@@ -265,8 +265,7 @@ pub fn encode(msg: &Message, out: &mut Vec<u8>) {
         }
         Message::Hello(label) => {
             header(out, Kind::Hello, 0, 0, 0);
-            let b = label.as_bytes();
-            out.extend_from_slice(&b[..b.len().min(MAX_TEXT)]);
+            out.extend_from_slice(text_prefix(label).as_bytes());
         }
         Message::Welcome(w) => {
             header(
@@ -281,8 +280,7 @@ pub fn encode(msg: &Message, out: &mut Vec<u8>) {
         }
         Message::Error(text) => {
             header(out, Kind::Error, 0, 0, 0);
-            let b = text.as_bytes();
-            out.extend_from_slice(&b[..b.len().min(MAX_TEXT)]);
+            out.extend_from_slice(text_prefix(text).as_bytes());
         }
         Message::FrameBatch(frames) => {
             begin_batch(out);
@@ -291,6 +289,16 @@ pub fn encode(msg: &Message, out: &mut Vec<u8>) {
             }
         }
     }
+}
+
+/// The longest prefix of `text` of at most [`MAX_TEXT`] bytes that ends on a character
+/// boundary: a label cut inside a character would not be UTF-8 on the other side.
+fn text_prefix(text: &str) -> &str {
+    let mut end = text.len().min(MAX_TEXT);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    &text[..end]
 }
 
 /// Starts a [`Kind::FrameBatch`] record in `out` (cleared first), with no frames yet.
@@ -486,6 +494,7 @@ pub fn decode(bytes: &[u8]) -> Result<Message, MessageError> {
             })
         }
         Kind::Hello => {
+            need(body.len() <= MAX_TEXT)?;
             Message::Hello(String::from_utf8(body.to_vec()).map_err(|_| MessageError::Text)?)
         }
         Kind::Welcome => {
@@ -498,7 +507,10 @@ pub fn decode(bytes: &[u8]) -> Result<Message, MessageError> {
                 data_bitrate: u32_at(body, 4),
             })
         }
-        Kind::Error => Message::Error(String::from_utf8_lossy(body).into_owned()),
+        Kind::Error => {
+            need(body.len() <= MAX_TEXT)?;
+            Message::Error(String::from_utf8_lossy(body).into_owned())
+        }
         Kind::FrameBatch => {
             let mut frames = Vec::new();
             decode_batch(bytes, |f| frames.push(f))?;
@@ -510,6 +522,34 @@ pub fn decode(bytes: &[u8]) -> Result<Message, MessageError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Regression (found by the `vbus_message` fuzz target): texts were cut at
+    /// `MAX_TEXT` bytes inside a character, so a long non-ASCII `Hello` label reached the
+    /// broker as invalid UTF-8 ("text is not UTF-8"), and bodies longer than any encoder
+    /// writes were accepted. Now: cut on a character boundary; longer bodies refused.
+    #[test]
+    fn long_texts_are_cut_on_a_character_boundary_and_longer_bodies_refused() {
+        let label = "ä".repeat(MAX_TEXT); // 2 bytes each: the limit falls inside one
+        let mut out = Vec::new();
+        for msg in [Message::Hello(label.clone()), Message::Error(label.clone())] {
+            encode(&msg, &mut out);
+            assert!(out.len() - HEADER <= MAX_TEXT);
+            let back = decode(&out).unwrap();
+            let (Message::Hello(text) | Message::Error(text)) = &back else {
+                panic!("{back:?}")
+            };
+            assert!(label.starts_with(text.as_str()) && text.len() >= MAX_TEXT - 1);
+            assert!(!text.contains('\u{FFFD}'), "no replacement character");
+        }
+        for kind in [Kind::Hello, Kind::Error] {
+            let mut b = vec![MAGIC, kind as u8];
+            b.resize(HEADER + MAX_TEXT + 1, b'x');
+            assert!(
+                matches!(decode(&b), Err(MessageError::Body { .. })),
+                "{kind:?}"
+            );
+        }
+    }
 
     #[test]
     fn every_kind_roundtrips() {

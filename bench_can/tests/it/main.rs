@@ -3,6 +3,7 @@
 mod common;
 mod faults;
 mod log;
+mod props;
 mod socketcan;
 mod socketcand;
 mod vcan;

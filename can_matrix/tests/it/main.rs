@@ -5,5 +5,6 @@ mod bus_load;
 mod dbc;
 mod e2e;
 mod interaction;
+mod props;
 mod protocol;
 mod protocol_pins;

@@ -8,9 +8,14 @@ use crate::common::{self, Running, p_controller, read, run_for, write_scenario};
 
 const T: Duration = Duration::from_secs(300);
 
+/// How many runs [`small_campaign`] has.
+pub(crate) fn small_campaign_runs() -> usize {
+    8
+}
+
 /// A step scenario and a campaign over it: 2 controllers x 2 faults (none, a sensor bias)
 /// x 2 draws (plant mass normal, step height uniform) = 8 runs of `duration` s.
-fn small_campaign(dir: &Path, duration: f64) -> PathBuf {
+pub(crate) fn small_campaign(dir: &Path, duration: f64) -> PathBuf {
     write_scenario(
         dir,
         "step",

@@ -1,11 +1,11 @@
-//! Values a scenario file may hold that a run cannot (issue 25, defects 1 to 3): each is
+//! Values a scenario file may hold that a run cannot (issue 25, defects 1 to 3 and 10): each is
 //! refused by `hil check` and `hil run` alike, with exit 2 and `file:line: field`, at once
 //! — never a panic, an allocation failure or a check that spins.
 
 use std::path::Path;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-use crate::common::{BUCKET_STEP, run_args, run_for, write_scenario};
+use crate::common::{BUCKET_STEP, Running, report, run_args, run_for, write_scenario};
 
 /// Far more than a refusal takes; a check that walks 10^30 ticks never gets there.
 const QUICK: Duration = Duration::from_secs(60);
@@ -115,6 +115,46 @@ fn more_ticks_than_a_run_may_have_are_refused_at_once_not_a_spinning_check() {
     );
 }
 
+/// Regression (issue 25, defect 3, "the first signal honoured in every phase"): the
+/// check is bounded now (above); the start-up is the other phase that can last — a
+/// controller that never sends its first heartbeat is waited for up to
+/// `startup_timeout_s`. One SIGINT there ends the run at once: exit 130, the report
+/// written and marked aborted, the controller stopped.
+#[test]
+fn the_first_signal_is_honoured_while_the_controller_is_awaited() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = write_scenario(
+        tmp.path(),
+        "mute",
+        "period = 0.002\nduration = 0.5",
+        "startup_timeout_s = 300.0",
+        BUCKET_STEP,
+    );
+    let out = tmp.path().join("run");
+    let mut p = Running::spawn(&run_args(&sc, &out, Some("sleep 600"), &[]));
+    p.wait_stderr("hil: running mute", QUICK);
+    std::thread::sleep(Duration::from_millis(300));
+    let sent = Instant::now();
+    p.signal(libc::SIGINT);
+    let d = p.finish(QUICK);
+    let took = sent.elapsed();
+    assert_eq!(d.code, Some(130), "{}", d.stderr);
+    assert!(
+        took < Duration::from_secs(10),
+        "the signal took {took:?} to act"
+    );
+    let r = report(&out);
+    assert_eq!(r["verdict"], "aborted", "{r}");
+    assert_eq!(r["sim_time_s"], 0.0);
+    let pid = r["controller_pid"].as_i64().unwrap() as libc::pid_t;
+    // SAFETY: kill with signal 0 only checks for existence.
+    assert_ne!(
+        unsafe { libc::kill(-pid, 0) },
+        0,
+        "controller group {pid} outlived hil"
+    );
+}
+
 /// [`assert_refused`] for a bucket scenario with `body` whose text `edit` changes, for
 /// what `write_scenario` cannot say.
 #[track_caller]
@@ -211,4 +251,31 @@ fn a_plant_that_fails_to_integrate_still_gets_its_report() {
     for f in ["bus.log", "signals.csv", "junit.xml"] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
+}
+
+/// Regression (issue 25, defect 10): rejections of well-formed TOML that carried no line
+/// number — an unknown plant, a bad `plant.overrides` entry, `multi_step` steps out of
+/// order — now name the line like every other error.
+#[test]
+fn plant_name_overrides_and_step_order_errors_name_their_line() {
+    refused_edited(
+        BUCKET_STEP,
+        |t| t.replace("name = \"bench_cylinder\"", "name = \"no_such_plant\""),
+        "limit.toml:7: plant.name: unknown plant `no_such_plant`; valid plants: bench_cylinder, excavator",
+    );
+    refused_edited(
+        BUCKET_STEP,
+        |t| {
+            t.replace(
+                "overrides = [\"initial.position = 0.05\"]",
+                "overrides = [\"initial.position = 0.05\", \"amplifier.gain = -1\"]",
+            )
+        },
+        "limit.toml:9: plant.overrides[1]: `amplifier.gain = -1`: amplifier.gain: must be > 0, got -1",
+    );
+    refused_edited(
+        "[reference.bucket]\nkind = \"multi_step\"\nfrom = 0.05\nsteps = [\n  [0.5, 0.1],\n  [0.2, 0.05],\n]\n",
+        |t| t,
+        "limit.toml:20: reference.bucket.steps[1].at: steps must be in time order, 0.2 < 0.5",
+    );
 }

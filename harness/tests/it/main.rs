@@ -6,6 +6,7 @@ mod campaign;
 mod check;
 mod common;
 mod decode;
+mod deploy;
 mod estop;
 mod faults;
 mod golden;

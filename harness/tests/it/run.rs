@@ -361,6 +361,67 @@ fn two_signals_a_few_ms_apart_still_abort_with_130_a_report_and_the_group_reaped
     }
 }
 
+/// The child of process `parent` whose command name starts with `name`.
+fn child_named(parent: u32, name: &str) -> libc::pid_t {
+    let tasks = std::fs::read_dir(format!("/proc/{parent}/task")).unwrap();
+    tasks
+        .filter_map(|t| std::fs::read_to_string(t.unwrap().path().join("children")).ok())
+        .flat_map(|c| {
+            c.split_whitespace()
+                .filter_map(|p| p.parse::<libc::pid_t>().ok())
+                .collect::<Vec<_>>()
+        })
+        .find(|p| {
+            std::fs::read_to_string(format!("/proc/{p}/comm")).is_ok_and(|c| c.starts_with(name))
+        })
+        .unwrap_or_else(|| panic!("no child `{name}` of {parent}"))
+}
+
+/// Regression (found by the Slurm test, issue 25): a batch engine signals every process of
+/// a job at once (Slurm's requeue sends SIGTERM to the whole job step), so the controller
+/// could die of the SIGTERM before hil's own handler ran, and the run was recorded as a
+/// `controller_fault` ("killed by signal 15") — which a campaign's resume then kept as a
+/// complete run. Now a controller killed by SIGTERM just before hil is stopped makes the
+/// run `aborted` (exit 130), to be redone; the same kill without hil's stop is still the
+/// controller's fault (exit 3).
+#[test]
+fn a_stop_that_reaches_the_controller_first_aborts_the_run_not_a_controller_fault() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = write_scenario(
+        tmp.path(),
+        "long",
+        "duration = 600.0",
+        // hil notices the controller's death at once (the wait for its answer is short),
+        // and its own stop comes later: the order a batch engine's signals may take.
+        "response_timeout_s = 0.05",
+        "[reference.bucket]\nkind = \"sine\"\noffset = 0.2\namplitude = 0.1\nfreq_hz = 0.5\n",
+    );
+    let ctrl = p_controller_cmd("");
+    for also_stop_hil in [true, false] {
+        let out = tmp.path().join(format!("run-{also_stop_hil}"));
+        let mut p = Running::spawn(&run_args(&sc, &out, Some(&ctrl), &[]));
+        p.wait_stderr("running long", Duration::from_secs(60));
+        std::thread::sleep(Duration::from_millis(500));
+        let pid = child_named(p.pid(), "p_controller");
+        // SAFETY: kill(2) on the controller this test's hil started.
+        unsafe { libc::kill(pid, libc::SIGTERM) };
+        if also_stop_hil {
+            std::thread::sleep(Duration::from_millis(250));
+            p.signal(libc::SIGTERM);
+        }
+        let d = p.finish(Duration::from_secs(30));
+        let r = report(&out);
+        if also_stop_hil {
+            assert_eq!(d.code, Some(130), "{}", d.stderr);
+            assert_eq!(r["verdict"], "aborted", "{r}");
+        } else {
+            assert_eq!(d.code, Some(3), "{}", d.stderr);
+            assert_eq!(r["verdict"], "controller_fault", "{r}");
+            assert!(r["reason"].as_str().unwrap().contains("signal 15"), "{r}");
+        }
+    }
+}
+
 /// The README's main command: the shipped scenario with the reference controller it names
 /// (`bench-controller`, found beside `hil`), nothing overridden.
 #[test]

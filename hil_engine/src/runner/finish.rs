@@ -13,8 +13,38 @@ use crate::report::{CanReport, CylinderReport, Evidence, Outcome, Report, Verdic
 use crate::scenario::wiring::SourceKind;
 use crate::supervise::Ended;
 use bench_can::CanBus;
+use std::time::{Duration, Instant};
+
+/// How long a controller killed by a termination signal may precede hil's own stop and
+/// still count as part of it (the two are signalled together; the order is the kernel's).
+const SHARED_STOP_WINDOW: Duration = Duration::from_millis(500);
 
 impl<B: RunBus> Run<'_, B> {
+    /// A batch engine signals every process of a job at once (Slurm's requeue, preemption
+    /// and `scancel` send SIGTERM to the whole job step; a terminal's Ctrl-C reaches the
+    /// whole foreground group): the controller may die of it a moment before hil's own
+    /// handler runs. Such a run was stopped, not failed by its controller — recorded as a
+    /// controller fault it would be kept by a campaign's resume as complete. A controller
+    /// killed by SIGTERM, SIGINT or SIGHUP (not by us) whose end is followed within
+    /// [`SHARED_STOP_WINDOW`] by hil's stop makes the run [`End::Aborted`].
+    fn stop_that_reached_the_controller_first(
+        &self,
+        end: End,
+        ended: &Ended,
+        stopped_by_us: bool,
+    ) -> End {
+        let termination = matches!(ended, Ended::Signalled(s)
+            if [libc::SIGTERM, libc::SIGINT, libc::SIGHUP].contains(s));
+        if !matches!(end, End::ControllerFault(_)) || !termination || stopped_by_us {
+            return end;
+        }
+        let until = Instant::now() + SHARED_STOP_WINDOW;
+        while !self.stopped() && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if self.stopped() { End::Aborted } else { end }
+    }
+
     /// Ends the run that ended as `end`: stops the controller, flushes the recorders,
     /// returns the report and the evidence.
     pub(super) fn finish(mut self, end: End) -> Result<Outcome, RunError> {
@@ -38,6 +68,7 @@ impl<B: RunBus> Run<'_, B> {
             End::Completed => self.ctrl.finish(FINISH_WAIT, STOP_GRACE),
             _ => self.ctrl.stop(STOP_GRACE),
         };
+        let end = self.stop_that_reached_the_controller_first(end, &ended, stopped_by_us);
         self.rec.flush()?;
         let wall = self.wall_start.elapsed().as_secs_f64();
         let sim = self.k as f64 * self.period;

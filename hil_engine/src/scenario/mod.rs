@@ -668,12 +668,44 @@ impl Scenario {
                 params.as_deref(),
                 &self.file.plant.overrides,
             )
-            .map_err(|source| ScenarioError::Plant {
-                file: self.path.display().to_string(),
-                source,
-            })?;
+            .map_err(|source| self.plant_error(source))?;
         plant.reseed(self.file.seed);
         Ok(plant)
+    }
+
+    /// A registry's refusal of `[plant]` on the scenario file's line where it can be
+    /// placed: an unknown name on `plant.name`, a bad override on its entry of
+    /// `plant.overrides`; an error in the parameter file keeps that file's own line.
+    fn plant_error(&self, source: RegistryError) -> ScenarioError {
+        match source {
+            RegistryError::UnknownPlant { .. } => self.field("plant.name", source.to_string()),
+            RegistryError::Config(e) => {
+                let overrides = &self.file.plant.overrides;
+                match overrides.iter().position(|o| {
+                    e.file == format!("override `{}`", o.trim())
+                        || e.file == format!("override `{o}`")
+                }) {
+                    Some(i) => {
+                        let what = match e.field.as_str() {
+                            "" => e.message.clone(),
+                            f => format!("{f}: {}", e.message),
+                        };
+                        self.field(
+                            &format!("plant.overrides[{i}]"),
+                            format!("`{}`: {what}", overrides[i]),
+                        )
+                    }
+                    None => ScenarioError::Plant {
+                        file: self.path.display().to_string(),
+                        source: RegistryError::Config(e),
+                    },
+                }
+            }
+            source => ScenarioError::Plant {
+                file: self.path.display().to_string(),
+                source,
+            },
+        }
     }
 
     /// Stage 2: builds the plant, checks wiring, stroke, controller and output directory.

@@ -415,17 +415,38 @@ fn line_of(text: &str, offset: usize) -> usize {
 }
 
 /// Byte offset of the value at a dotted path, if the document has it.
+/// Where the value at dotted `path` starts, array indices as error fields write them
+/// (`faults[0].probability`, `reference.bucket.steps[1].at`): the deepest part of the
+/// path the document has, so that an error about something inside an inline value, or
+/// about a field left to its default, still lands on the line of what holds it.
 fn span_of_path(doc: &Spanned<DeTable<'_>>, path: &str) -> Option<usize> {
     let mut table = doc.get_ref();
-    let segs: Vec<&str> = path.split('.').collect();
-    for (i, seg) in segs.iter().enumerate() {
-        let (_, value) = table.iter().find(|(k, _)| k.get_ref().as_ref() == *seg)?;
-        if i + 1 == segs.len() {
-            return Some(value.span().start);
+    let mut found = None;
+    for seg in path.split('.') {
+        let mut parts = seg.split('[');
+        let key = parts.next().unwrap_or_default();
+        let Some((_, mut value)) = table.iter().find(|(k, _)| k.get_ref().as_ref() == key) else {
+            break;
+        };
+        found = Some(value.span().start);
+        for index in parts {
+            let Some(item) = index
+                .trim_end_matches(']')
+                .parse::<usize>()
+                .ok()
+                .and_then(|i| value.get_ref().get(i))
+            else {
+                return found;
+            };
+            value = item;
+            found = Some(value.span().start);
         }
-        table = value.get_ref().as_table()?;
+        match value.get_ref().as_table() {
+            Some(t) => table = t,
+            None => break,
+        }
     }
-    None
+    found
 }
 
 /// Finds the dotted path of the key or value whose span contains `offset`.
