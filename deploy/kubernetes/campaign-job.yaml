@@ -41,6 +41,12 @@ spec:
           env:
             - name: HIL_SHARD_COUNT
               value: "4"                # = completions
+            # The binaries were built elsewhere: the bench protocol's default binding and
+            # DBC are in the image's copy of the fixtures.
+            - name: HIL_DEFAULT_BINDING
+              value: /opt/hil/fixtures/bindings/bench.toml
+            - name: HIL_BENCH_DBC
+              value: /opt/hil/fixtures/bench.dbc
           resources:
             requests: {cpu: "2", memory: 1Gi}
             limits: {cpu: "2", memory: 2Gi}

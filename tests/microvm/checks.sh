@@ -344,6 +344,10 @@ canplayer_replays_a_hil_log() {
 # --- (c) `hil run` over SocketCAN ------------------------------------------------------
 F=/work/fixtures
 BUCKET_STEP=$F/scenarios/bucket_step.toml
+# The binaries were built elsewhere: the bench protocol's default binding and DBC are where
+# this image put them, not in the build's workspace (hil and bench-controller look there
+# when these are unset).
+export HIL_DEFAULT_BINDING=$F/bindings/bench.toml HIL_BENCH_DBC=$F/bench.dbc
 
 # json_get FILE DOTTED.KEY: a value of report.json (pretty-printed by serde_json: one key
 # per line), e.g. `json_get report.json can.deadline_misses`. Keys inside arrays are not

@@ -182,9 +182,10 @@ cp "$here/init" "$stage/init"
 cp "$here/checks.sh" "$stage/checks.sh"
 chmod +x "$stage/init" "$stage/checks.sh"
 cp "$root/fixtures/bench.dbc" "$stage/work/bench.dbc"
-# The shipped bucket scenario and what it names (plant parameters, gains), at the same
-# relative paths, for the `hil run` checks.
-for f in scenarios/bucket_step.toml plants/bench_cylinder.toml gains/pid_bench.toml; do
+# The shipped bucket scenario and what it names (plant parameters, gains; the default
+# binding and its DBC), at the same relative paths, for the `hil run` checks.
+for f in scenarios/bucket_step.toml plants/bench_cylinder.toml gains/pid_bench.toml \
+  bindings/bench.toml bench.dbc; do
   mkdir -p "$stage/work/fixtures/$(dirname "$f")"
   cp "$root/fixtures/$f" "$stage/work/fixtures/$f"
 done
