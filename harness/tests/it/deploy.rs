@@ -66,17 +66,9 @@ fn free_port() -> u16 {
 }
 
 fn hostname() -> String {
-    nix_hostname().unwrap_or_else(|| "localhost".into())
-}
-
-fn nix_hostname() -> Option<String> {
-    let mut buf = [0u8; 256];
-    // SAFETY: the buffer is valid for its length; gethostname NUL-terminates within it.
-    if unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) } != 0 {
-        return None;
-    }
-    let end = buf.iter().position(|&b| b == 0)?;
-    Some(String::from_utf8_lossy(&buf[..end]).into_owned())
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .unwrap_or_else(|_| "localhost".into())
 }
 
 #[track_caller]
@@ -270,16 +262,22 @@ impl Slurm {
 impl Drop for Slurm {
     fn drop(&mut self) {
         let _ = self.cmd("scontrol").arg("shutdown").output();
-        let pids: Vec<i32> = ["slurmctld.pid", "slurmd.pid", "munged.pid"]
-            .iter()
-            .filter_map(|f| std::fs::read_to_string(self.path().join(f)).ok())
-            .filter_map(|s| s.trim().parse().ok())
-            .collect();
-        for &pid in &pids[pids.len().saturating_sub(1)..] {
+        let pid_of = |f: &str| -> Option<i32> {
+            std::fs::read_to_string(self.path().join(f))
+                .ok()?
+                .trim()
+                .parse()
+                .ok()
+        };
+        if let Some(munged) = pid_of("munged.pid") {
             // munged has no shutdown command: SIGTERM.
             // SAFETY: kill(2) on a pid this test started.
-            unsafe { libc::kill(pid, libc::SIGTERM) };
+            unsafe { libc::kill(munged, libc::SIGTERM) };
         }
+        let pids: Vec<i32> = ["slurmctld.pid", "slurmd.pid", "munged.pid"]
+            .into_iter()
+            .filter_map(pid_of)
+            .collect();
         let until = Instant::now() + Duration::from_secs(15);
         for pid in pids {
             // SAFETY: kill(2) with signal 0 probes; SIGKILL ends what outlived shutdown.
