@@ -79,14 +79,15 @@ pub fn scatter_chart(
     xy_chart(path, title, x_label, y_label, series, Style::Points)
 }
 
-/// A histogram of `values` in `bins` equal-width bins between the smallest and largest
-/// finite value; the y axis counts samples. Non-finite values are left out and their
-/// number is shown in the legend. `bins` must be at least 1.
+/// A histogram of `values`, each `(value, how many samples had it)`, in `bins`
+/// equal-width bins between the smallest and largest finite value; the y axis counts
+/// samples. Non-finite values are left out and their number is shown in the legend.
+/// `bins` must be at least 1.
 pub fn histogram(
     path: &Path,
     title: &str,
     x_label: &str,
-    values: &[f64],
+    values: &[(f64, u64)],
     bins: usize,
 ) -> Result<(), PlotError> {
     if bins == 0 {
@@ -95,14 +96,16 @@ pub fn histogram(
             reason: "a histogram needs at least 1 bin".into(),
         });
     }
-    let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
-    let dropped = values.len() - finite.len();
-    let x = padded_range(finite.iter().copied(), 0.0);
+    let (finite, other): (Vec<(f64, u64)>, Vec<(f64, u64)>) =
+        values.iter().partition(|(v, _)| v.is_finite());
+    let samples: u64 = finite.iter().map(|(_, n)| n).sum();
+    let dropped: u64 = other.iter().map(|(_, n)| n).sum();
+    let x = padded_range(finite.iter().map(|(v, _)| *v), 0.0);
     let counts = bin_counts(&finite, x.start, x.end, bins);
     let max_count = counts.iter().copied().max().unwrap_or(0);
     let y = 0.0..(max_count.max(1) as f64 * 1.08);
     let width = (x.end - x.start) / bins as f64;
-    let mut label = format!("{} samples", finite.len());
+    let mut label = format!("{samples} samples");
     if dropped > 0 {
         label.push_str(&format!(", {dropped} non-finite left out"));
     }
@@ -317,14 +320,14 @@ fn clamp_huge(v: f64) -> f64 {
 
 /// Counts of `values` in `bins` equal bins over `lo..hi`; the last bin is closed, so
 /// the maximum value is counted.
-fn bin_counts(values: &[f64], lo: f64, hi: f64, bins: usize) -> Vec<u64> {
+fn bin_counts(values: &[(f64, u64)], lo: f64, hi: f64, bins: usize) -> Vec<u64> {
     let mut counts = vec![0u64; bins];
     let width = (hi - lo) / bins as f64;
-    for &v in values {
+    for &(v, n) in values {
         let i = ((clamp_huge(v) - lo) / width).floor();
         // Saturating float -> int cast, then clamp into the last bin.
         let i = (i.max(0.0) as usize).min(bins - 1);
-        counts[i] += 1;
+        counts[i] += n;
     }
     counts
 }
@@ -428,7 +431,7 @@ mod tests {
     fn histogram_counts_every_finite_value() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("hist.svg");
-        let values = [1.0, 1.1, 1.2, 5.0, f64::NAN];
+        let values = [(1.0, 1), (1.1, 1), (1.2, 1), (5.0, 1), (f64::NAN, 1)];
         histogram(&path, "latency", "latency [us]", &values, 4).unwrap();
         let texts = svg_texts(&path);
         assert!(texts.iter().any(|t| t == "latency [us]"));
@@ -438,10 +441,10 @@ mod tests {
                 .any(|t| t == "4 samples, 1 non-finite left out"),
             "{texts:?}"
         );
-        // Bins 1..2, 2..3, 3..4, 4..5 over 1..5: counts 3, 0, 0, 1 -> two bars.
+        // Bins 1..2, 2..3, 3..4, 4..5 over 1..5, 1.2 seen twice: counts 4, 0, 0, 1.
         assert_eq!(
-            bin_counts(&[1.0, 1.1, 1.2, 5.0], 1.0, 5.0, 4),
-            vec![3, 0, 0, 1]
+            bin_counts(&[(1.0, 1), (1.1, 1), (1.2, 2), (5.0, 1)], 1.0, 5.0, 4),
+            vec![4, 0, 0, 1]
         );
     }
 
@@ -495,7 +498,8 @@ mod tests {
         .enumerate()
         {
             let p = dir.path().join(format!("h{i}.svg"));
-            histogram(&p, "t", "x", v, 10).unwrap();
+            let v: Vec<(f64, u64)> = v.iter().map(|&v| (v, 1)).collect();
+            histogram(&p, "t", "x", &v, 10).unwrap();
             svg_texts(&p);
         }
     }
@@ -539,7 +543,7 @@ mod tests {
                 .contains("/nonexistent-dir-for-plot-test/x.svg"),
             "{e}"
         );
-        let e = histogram(Path::new("h.svg"), "t", "x", &[1.0], 0).unwrap_err();
+        let e = histogram(Path::new("h.svg"), "t", "x", &[(1.0, 1)], 0).unwrap_err();
         assert!(
             matches!(e, PlotError::Invalid { .. }) && e.to_string().contains("h.svg"),
             "{e}"

@@ -15,7 +15,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::{Latency, PeriodStats, TrackingMetrics, TrackingRecorder};
+use crate::metrics::{Latency, LatencyRecorder, PeriodStats, TrackingMetrics, TrackingRecorder};
 use crate::scenario::{Mode, Scenario};
 use crate::types::{BadFrames, FaultEvent};
 
@@ -47,8 +47,9 @@ pub struct Outcome {
 pub struct Evidence {
     /// Per cylinder, in bus order: its name and samples.
     pub cylinders: Vec<(String, TrackingRecorder)>,
-    /// Controller latency samples, µs, one per answered tick.
-    pub latency_us: Vec<f64>,
+    /// Controller latencies, µs, one per answered tick (summarised: percentiles and the
+    /// distribution, in bounded memory).
+    pub latency_us: LatencyRecorder,
 }
 
 /// The outcome of a run.

@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 use super::{ReportError, write_file};
 use crate::plot::{self, Series};
 use hil_engine::metrics::TrackingRecorder;
+use hil_engine::metrics::series::Channel;
 use hil_engine::record::{LOG_FILE, SIGNALS_FILE};
 use hil_engine::report::Outcome;
 
@@ -57,11 +58,12 @@ pub(super) fn write(outcome: &Outcome, dir: &Path) -> Result<(), ReportError> {
         draw_cylinder(&plots, name, rec)?;
     }
     let lat = &outcome.evidence.latency_us;
+    let values: Vec<(f64, u64)> = lat.values().collect();
     plot::histogram(
         &plots.join(LATENCY_CHART),
         "controller latency (Sync sent to Valve_Cmd received)",
         "latency [us]",
-        lat,
+        &values,
         (lat.len() as f64).sqrt().clamp(10.0, 60.0) as usize,
     )?;
     write_file(&dir.join(REPORT_MD_FILE), &markdown(outcome))?;
@@ -72,27 +74,25 @@ pub(super) fn write(outcome: &Outcome, dir: &Path) -> Result<(), ReportError> {
 type Curve = (&'static str, Vec<(f64, f64)>);
 
 fn draw_cylinder(plots: &Path, name: &str, rec: &TrackingRecorder) -> Result<(), ReportError> {
-    let t = rec.times();
-    let series = |v: &[f64], scale: f64| -> Vec<(f64, f64)> {
-        let pts: Vec<(f64, f64)> = t.iter().zip(v).map(|(&t, &y)| (t, y * scale)).collect();
+    let series = |channel: Channel, scale: f64| -> Vec<(f64, f64)> {
+        let pts: Vec<(f64, f64)> = rec
+            .series()
+            .curve(channel)
+            .into_iter()
+            .map(|(t, y)| (t, y * scale))
+            .collect();
         plot::decimate(&pts, MAX_POINTS).into_owned()
     };
-    let error: Vec<f64> = rec
-        .reference()
-        .iter()
-        .zip(rec.position())
-        .map(|(r, y)| r - y)
-        .collect();
     let curves: [Vec<Curve>; 4] = [
         vec![
-            ("reference", series(rec.reference(), 1e3)),
-            ("position", series(rec.position(), 1e3)),
+            ("reference", series(Channel::Reference, 1e3)),
+            ("position", series(Channel::Position, 1e3)),
         ],
-        vec![("error", series(&error, 1e3))],
-        vec![("command", series(rec.command(), 1.0))],
+        vec![("error", series(Channel::Error, 1e3))],
+        vec![("command", series(Channel::Command, 1.0))],
         vec![
-            ("cap side", series(rec.pressure_cap(), 1e-5)),
-            ("rod side", series(rec.pressure_rod(), 1e-5)),
+            ("cap side", series(Channel::PressureCap, 1e-5)),
+            ("rod side", series(Channel::PressureRod, 1e-5)),
         ],
     ];
     for ((kind, title, y_label), curves) in CYLINDER_CHARTS.iter().zip(&curves) {

@@ -1491,7 +1491,7 @@ mod tests {
         }
         let evidence = Evidence {
             cylinders: vec![("bucket".into(), rec.clone()), ("arm".into(), rec)],
-            latency_us: Vec::new(),
+            latency_us: Default::default(),
         };
         let one = itae_of(&evidence, &["bucket".into()]).unwrap();
         assert!((one - 0.001).abs() < 1e-12, "{one}");

@@ -139,9 +139,10 @@ pub struct Clock {
 impl Clock {
     /// Applies `opts.request` (the harness thread's part) and schedules tick 0 one period
     /// from now.
-    pub fn start(opts: &RealtimeOptions, period_ns: u64, ticks: u64) -> Clock {
+    pub fn start(opts: &RealtimeOptions, period_ns: u64) -> Clock {
+        // Before `apply`: its `mlockall` then locks the tables the loop writes.
+        let times = TickTimes::default();
         let applied = sched::apply(&opts.request);
-        let times = TickTimes::with_capacity(ticks as usize);
         let (mono, wall) = (pacing::mono_now_ns(), bench_can::Timestamp::wall_now().0);
         Clock {
             applied,
@@ -169,7 +170,7 @@ impl Clock {
         if late > self.schedule.period {
             self.times.ticks_late_by_a_period += 1;
         }
-        self.times.lateness_us.push(late as f64 * 1e-3);
+        self.times.lateness_us.record(late as f64 * 1e-3);
     }
 
     /// Tick `k`'s deadline as an `Instant` (for the bus's receive deadline).
@@ -192,7 +193,7 @@ impl Clock {
         let end = pacing::mono_now_ns();
         self.times
             .step_us
-            .push(end.saturating_sub(start) as f64 * 1e-3);
+            .record(end.saturating_sub(start) as f64 * 1e-3);
         let next = self.schedule.deadline(k + 1);
         if start < next && end > next {
             self.times.overruns += 1;
@@ -214,7 +215,7 @@ impl Clock {
         controller_priority: Option<i32>,
         mut refused: Vec<Refusal>,
         controller_processes: Vec<group::ProcessGrant>,
-        latency_us: &[f64],
+        latency_us: &crate::metrics::LatencyRecorder,
     ) -> RealtimeReport {
         let mut granted = self.applied.granted.clone();
         granted.controller_cpu = controller_cpu;

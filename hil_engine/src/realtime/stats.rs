@@ -1,78 +1,30 @@
 //! Per-tick timing of a real-time run and its summary in `report.json` (`realtime`).
 //!
-//! Samples are kept whole (one `f64` per tick and figure, allocated before the tick loop
-//! and so locked by `mlockall`): percentiles are then exact, not estimated from
-//! buckets, and the buckets of [`Histogram`] are for plots and eyes. Percentiles are
-//! nearest-rank, [`Latency`]'s.
+//! Samples are summarised as they come, in tables allocated before the tick loop (and so
+//! locked by `mlockall`): memory does not grow with the run's length, and the loop never
+//! allocates. Percentiles are nearest-rank to three significant digits, the coarse
+//! [`Histogram`]s exact ([`LatencyRecorder`]).
 
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::Latency;
+pub use crate::metrics::{BUCKETS_US, Histogram};
+use crate::metrics::{Latency, LatencyRecorder};
 
 use super::sched::{Granted, Refusal};
-
-/// Bucket upper bounds of [`Histogram`], µs: 1-2-5 steps from 10 µs to 100 ms.
-pub const BUCKETS_US: [f64; 13] = [
-    10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 2000.0, 5000.0, 10000.0, 20000.0, 50000.0,
-    100000.0,
-];
-
-/// Counts of samples per bucket: `le_us[i]` is bucket i's upper bound (inclusive),
-/// `counts[i]` the samples above the previous bound and at most it, `above` those over
-/// the last bound.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct Histogram {
-    /// Upper bounds, µs.
-    pub le_us: Vec<f64>,
-    /// Samples per bucket.
-    pub counts: Vec<u64>,
-    /// Samples above the last bound.
-    pub above: u64,
-}
-
-impl Histogram {
-    /// The histogram of `samples` (µs) over [`BUCKETS_US`].
-    pub fn from_samples(samples: &[f64]) -> Histogram {
-        let mut counts = vec![0u64; BUCKETS_US.len()];
-        let mut above = 0;
-        for &s in samples {
-            match BUCKETS_US.iter().position(|&b| s <= b) {
-                Some(i) => counts[i] += 1,
-                None => above += 1,
-            }
-        }
-        Histogram {
-            le_us: BUCKETS_US.to_vec(),
-            counts,
-            above,
-        }
-    }
-}
 
 /// What a real-time run records per tick.
 #[derive(Debug, Clone, Default)]
 pub struct TickTimes {
     /// Wake-up time minus deadline, µs (>= 0).
-    pub lateness_us: Vec<f64>,
+    pub lateness_us: LatencyRecorder,
     /// The plant's step, µs.
-    pub step_us: Vec<f64>,
+    pub step_us: LatencyRecorder,
     /// Steps that started before the next tick's deadline and ended after it.
     pub overruns: u64,
     /// `Valve_Cmd`s that arrived after their tick's window (found at the next tick).
     pub late_commands: u64,
     /// Ticks that started more than one period late.
     pub ticks_late_by_a_period: u64,
-}
-
-impl TickTimes {
-    /// Room for `ticks` ticks, so that the loop never allocates.
-    pub fn with_capacity(ticks: usize) -> TickTimes {
-        TickTimes {
-            lateness_us: Vec::with_capacity(ticks),
-            step_us: Vec::with_capacity(ticks),
-            ..TickTimes::default()
-        }
-    }
 }
 
 /// `report.json`'s `realtime` object (absent in lockstep runs).
@@ -114,19 +66,19 @@ impl RealtimeReport {
         granted: Granted,
         refused: Vec<Refusal>,
         t: &TickTimes,
-        latency_us: &[f64],
+        latency_us: &LatencyRecorder,
     ) -> RealtimeReport {
         RealtimeReport {
             spin_us,
             granted,
             refused,
             controller_processes: Vec::new(),
-            cycle_lateness_us: Latency::from_samples(&t.lateness_us),
+            cycle_lateness_us: t.lateness_us.latency(),
             ticks_late_by_a_period: t.ticks_late_by_a_period,
-            plant_step_us: Latency::from_samples(&t.step_us),
+            plant_step_us: t.step_us.latency(),
             plant_overruns: t.overruns,
-            controller_latency_histogram: Histogram::from_samples(latency_us),
-            cycle_lateness_histogram: Histogram::from_samples(&t.lateness_us),
+            controller_latency_histogram: latency_us.histogram().clone(),
+            cycle_lateness_histogram: t.lateness_us.histogram().clone(),
             late_commands: t.late_commands,
         }
     }
@@ -167,28 +119,26 @@ mod tests {
     use super::*;
 
     #[test]
-    fn histogram_buckets_are_inclusive_upper_bounds() {
-        let h = Histogram::from_samples(&[0.0, 10.0, 10.5, 20.0, 99.0, 150_000.0]);
-        assert_eq!(h.le_us.len(), h.counts.len());
-        assert_eq!(&h.counts[..4], &[2, 2, 0, 1]);
-        assert_eq!(h.above, 1);
-        assert_eq!(h.counts.iter().sum::<u64>() + h.above, 6);
-    }
-
-    #[test]
     fn report_summarises_the_tick_times() {
-        let t = TickTimes {
-            lateness_us: (1..=1000).map(f64::from).collect(),
-            step_us: vec![5.0; 1000],
+        let mut t = TickTimes {
             overruns: 2,
             late_commands: 1,
-            ticks_late_by_a_period: 0,
+            ..TickTimes::default()
         };
-        let r = RealtimeReport::new(200.0, Granted::default(), Vec::new(), &t, &[100.0, 3000.0]);
-        assert_eq!(r.cycle_lateness_us.p99, 990.0);
-        assert_eq!(r.cycle_lateness_us.p999, 999.0);
-        assert_eq!(r.cycle_lateness_us.max, 1000.0);
-        assert_eq!(r.plant_step_us.p50, 5.0);
+        for k in 1..=1000 {
+            t.lateness_us.record(f64::from(k));
+            t.step_us.record(5.0);
+        }
+        let mut latency = LatencyRecorder::default();
+        latency.record(100.0);
+        latency.record(3000.0);
+        let r = RealtimeReport::new(200.0, Granted::default(), Vec::new(), &t, &latency);
+        // Three significant digits, rounded up; the maximum exact.
+        let l = &r.cycle_lateness_us;
+        assert!((990.0..=990.0 * 1.001).contains(&l.p99), "{l:?}");
+        assert!((999.0..=999.0 * 1.001).contains(&l.p999), "{l:?}");
+        assert_eq!(l.max, 1000.0);
+        assert!((5.0..=5.0 * 1.001).contains(&r.plant_step_us.p50));
         assert_eq!((r.plant_overruns, r.late_commands), (2, 1));
         assert_eq!(r.controller_latency_histogram.counts.iter().sum::<u64>(), 2);
         let s = r.summary(3, &Latency::from_samples(&[100.0, 3000.0]));

@@ -8,7 +8,6 @@
 
 use super::publish::Status;
 use super::{End, FINISH_WAIT, Run, RunBus, RunError, STOP_GRACE};
-use crate::metrics::Latency;
 use crate::report::{CanReport, CylinderReport, Evidence, Outcome, Report, Verdict};
 use crate::scenario::wiring::SourceKind;
 use crate::supervise::Ended;
@@ -96,7 +95,7 @@ impl<B: RunBus> Run<'_, B> {
                 (
                     c.name.clone(),
                     CylinderReport {
-                        metrics: t.metrics_for(&c.reference.steps()),
+                        metrics: t.metrics(),
                     },
                 )
             })
@@ -194,7 +193,7 @@ impl<B: RunBus> Run<'_, B> {
             frames_lost: alive_lost + stats.dropped,
             crc_errors: counters.bad.crc_errors,
             bus_load_percent: stats.load_percent(),
-            latency_us: Latency::from_samples(&counters.latency_us),
+            latency_us: counters.latency_us.latency(),
             frames_total: self.rec.frames(),
             frames_from_controller: counters.frames_from_controller,
             frames_from_others: counters.frames_from_others,

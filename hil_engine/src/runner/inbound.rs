@@ -18,6 +18,7 @@ use can_matrix::binding::{Binding, RxRole};
 use can_matrix::interaction::{self, RxError, RxEvent, RxFrame, RxMonitor};
 
 use super::MAX_EVENTS_PER_KIND;
+use crate::metrics::LatencyRecorder;
 use crate::scenario::wiring::{BusWiring, SinkKind};
 use crate::types::{BadFrames, EStopInfo, FaultEvent, Layer};
 
@@ -32,7 +33,7 @@ pub(super) struct Counters {
     /// CRC mismatches per received message (index into the binding's `rx`), for the
     /// report's `can.periods[]`; grown as messages show up.
     crc_errors_by_rx: Vec<u64>,
-    pub(super) latency_us: Vec<f64>,
+    pub(super) latency_us: LatencyRecorder,
     /// Per received message: its counter, when it last came, whether it is stale.
     pub(super) monitor: RxMonitor,
     pub(super) events: Vec<FaultEvent>,
@@ -43,8 +44,8 @@ pub(super) struct Counters {
 }
 
 impl Counters {
-    /// Nothing counted yet, room for one latency sample per tick.
-    pub(super) fn new(ticks: u64, monitor: RxMonitor) -> Counters {
+    /// Nothing counted yet.
+    pub(super) fn new(monitor: RxMonitor) -> Counters {
         Counters {
             deadline_misses: 0,
             consecutive_misses: 0,
@@ -52,7 +53,7 @@ impl Counters {
             frames_from_others: 0,
             bad: BadFrames::default(),
             crc_errors_by_rx: Vec::new(),
-            latency_us: Vec::with_capacity(ticks as usize),
+            latency_us: LatencyRecorder::default(),
             monitor,
             events: Vec::new(),
             counts: BTreeMap::new(),

@@ -144,7 +144,7 @@ impl<'a, B: RunBus> Run<'a, B> {
             wall_start: now,
             tick_loop_start: now,
             k: 0,
-            counters: Counters::new(ticks, monitor(&wiring)),
+            counters: Counters::new(monitor(&wiring)),
             watch: Watch::default(),
             periods: PeriodRecorder::with_cycles(
                 binding
@@ -154,7 +154,11 @@ impl<'a, B: RunBus> Run<'a, B> {
                     .chain(binding.rx.iter().map(|m| binding.rx_def(m)))
                     .filter_map(|d| Some((d.id_word(), d.cycle_time()?.as_secs_f64() * 1e6))),
             ),
-            trackers: vec![TrackingRecorder::default(); prepared.cylinders.len()],
+            trackers: prepared
+                .cylinders
+                .iter()
+                .map(|c| TrackingRecorder::with_steps(&c.reference.steps()))
+                .collect(),
             pipeline: std::iter::repeat_n(vec![0.0; n_inputs], delay).collect(),
             last_cmd: vec![0.0; n_inputs],
             refs: Vec::with_capacity(prepared.cylinders.len()),
@@ -221,8 +225,8 @@ impl<'a, B: RunBus> Run<'a, B> {
     /// counted from it. Otherwise the bus clock at tick 0: 0 on virtual time, tick 0's
     /// wall time on a bus with a clock of its own (see [`super::Joined`]).
     fn start_clock(&mut self, rt_opts: &RealtimeOptions, run_ticks: bool) {
-        self.clock = (self.realtime && run_ticks)
-            .then(|| realtime::Clock::start(rt_opts, self.period_ns, self.ticks));
+        self.clock =
+            (self.realtime && run_ticks).then(|| realtime::Clock::start(rt_opts, self.period_ns));
         match &self.clock {
             Some(clock) => self.bus.set_origin(clock.origin()),
             None => {

@@ -241,7 +241,7 @@ impl<B: RunBus> Run<'_, B> {
                 answer = true;
                 if !halted {
                     let us = sync_sent.elapsed().as_secs_f64() * 1e6;
-                    self.counters.latency_us.push(us);
+                    self.counters.latency_us.record(us);
                     latency = Some(us);
                     break;
                 }
