@@ -41,3 +41,12 @@ fn scratch() -> &'static Path {
         root
     })
 }
+
+/// Writes `bytes` as `name` in this process's scratch directory (beside the fixtures'
+/// links) and returns its path: for the targets whose parser reads a file of its own
+/// (a CSV), with no references to resolve.
+pub fn scratch_file(name: &str, bytes: &[u8]) -> PathBuf {
+    let path = scratch().join(name);
+    std::fs::write(&path, bytes).expect("write the fuzz input");
+    path
+}

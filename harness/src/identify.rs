@@ -99,6 +99,14 @@ pub enum SignalsError {
         /// The first step.
         dt0: f64,
     },
+    /// Fewer than two samples: no sample period, nothing to fit.
+    #[error("{path}: {rows} data rows; at least 2 are needed (evenly sampled)")]
+    TooShort {
+        /// The file.
+        path: PathBuf,
+        /// The data rows it has.
+        rows: usize,
+    },
 }
 
 /// The shape of the test signal.
@@ -360,7 +368,13 @@ pub fn read_signals(path: &Path, columns: &Columns) -> Result<Record, SignalsErr
             v.push(num(i)?);
         }
     }
-    if times.len() >= 2 {
+    if times.len() < 2 {
+        return Err(SignalsError::TooShort {
+            path: path.to_path_buf(),
+            rows: times.len(),
+        });
+    }
+    {
         let dt0 = times[1].1 - times[0].1;
         for w in times.windows(2) {
             let dt = w[1].1 - w[0].1;

@@ -94,6 +94,13 @@ fn bad_signals_files_name_the_file_line_and_column() {
             ),
             ":4: time step",
         ),
+        // Found by the signals_csv fuzz target: one row said "sample period 0 s must be
+        // positive", naming neither the file nor the cause.
+        (
+            write("one_row.csv", &format!("{header}0,1,0.1,0.1\n")),
+            ": 1 data rows; at least 2 are needed",
+        ),
+        (write("header_only.csv", header), ": 0 data rows"),
     ];
     for (path, needle) in cases {
         let done = run(&["identify", "--signals", path.to_str().unwrap()]);
