@@ -529,18 +529,28 @@ mod tests {
     /// writes were accepted. Now: cut on a character boundary; longer bodies refused.
     #[test]
     fn long_texts_are_cut_on_a_character_boundary_and_longer_bodies_refused() {
-        let label = "ä".repeat(MAX_TEXT); // 2 bytes each: the limit falls inside one
-        let mut out = Vec::new();
-        for msg in [Message::Hello(label.clone()), Message::Error(label.clone())] {
-            encode(&msg, &mut out);
-            assert!(out.len() - HEADER <= MAX_TEXT);
-            let back = decode(&out).unwrap();
-            let (Message::Hello(text) | Message::Error(text)) = &back else {
-                panic!("{back:?}")
-            };
-            assert!(label.starts_with(text.as_str()) && text.len() >= MAX_TEXT - 1);
-            assert!(!text.contains('\u{FFFD}'), "no replacement character");
+        // Characters of 2, 3 and 4 bytes after 0 to 3 ASCII bytes: for each, the limit
+        // falls inside a character at some offset (a test of "ä" alone would not: the
+        // limit is even).
+        let mut cut_inside = 0;
+        for ch in ['ä', '€', '😀'] {
+            for pad in 0..4 {
+                let label = "a".repeat(pad) + &ch.to_string().repeat(MAX_TEXT);
+                cut_inside += usize::from(!label.is_char_boundary(MAX_TEXT));
+                let mut out = Vec::new();
+                for msg in [Message::Hello(label.clone()), Message::Error(label.clone())] {
+                    encode(&msg, &mut out);
+                    assert!(out.len() - HEADER <= MAX_TEXT);
+                    let back = decode(&out).unwrap();
+                    let (Message::Hello(text) | Message::Error(text)) = &back else {
+                        panic!("{back:?}")
+                    };
+                    assert!(label.starts_with(text.as_str()) && text.len() + 3 >= MAX_TEXT);
+                    assert!(!text.contains('\u{FFFD}'), "no replacement character");
+                }
+            }
         }
+        assert!(cut_inside >= 6, "{cut_inside}");
         for kind in [Kind::Hello, Kind::Error] {
             let mut b = vec![MAGIC, kind as u8];
             b.resize(HEADER + MAX_TEXT + 1, b'x');

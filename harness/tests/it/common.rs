@@ -8,9 +8,19 @@ use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// The `hil` binary built with this package.
+/// The `hil` under test: the binary built with this package, or the one `HIL_UNDER_TEST`
+/// names — to run the suite against an installed `hil`, or against a build from before a
+/// fix to see its regression test fail. The test tools (`p_controller`, the reference
+/// controller) stay this build's.
+pub fn hil_path() -> std::path::PathBuf {
+    std::env::var_os("HIL_UNDER_TEST")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| env!("CARGO_BIN_EXE_hil").into())
+}
+
+/// A command running [`hil_path`].
 pub fn hil() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_hil"))
+    Command::new(hil_path())
 }
 
 /// A finished `hil`.

@@ -344,7 +344,8 @@ fn slurm_array_of_three_merged_equals_one_machine_and_a_requeued_task_resumes() 
     let slurm = Slurm::start();
     phase("Slurm up");
     let out = tmp.path().join("cluster");
-    let hil = env!("CARGO_BIN_EXE_hil");
+    let hil = common::hil_path();
+    let hil = hil.to_str().expect("a UTF-8 path");
     let task_log = |i: usize| slurm.path().join(format!("task-{i}.out"));
     let sbatch = ok(
         slurm

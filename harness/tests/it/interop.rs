@@ -42,7 +42,7 @@ fn python_controller(py: &Path) -> String {
     format!(
         "{} bus socketcand --bus {{bus}} --listen 127.0.0.1:0 --channel vcan0 --exec -- {} {} \
          --host {{host}} --port {{port}} --channel {{channel}}",
-        env!("CARGO_BIN_EXE_hil"),
+        crate::common::hil_path().display(),
         py.display(),
         workspace()
             .join("examples/python/p_controller.py")

@@ -44,7 +44,7 @@ fn controller(py: &Path, extra: &str) -> String {
     format!(
         "{} bus socketcand --bus {{bus}} --listen 127.0.0.1:0 --channel vcan0 --exec -- {} {} \
          --host {{host}} --port {{port}} --channel {{channel}} {extra}",
-        env!("CARGO_BIN_EXE_hil"),
+        crate::common::hil_path().display(),
         py.display(),
         workspace()
             .join("examples/python/mini_excavator_controller.py")

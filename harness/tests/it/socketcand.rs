@@ -24,9 +24,11 @@ fn listening(p: &mut Running) -> (String, String) {
         .and_then(|s| s.split(' ').next())
         .unwrap_or_else(|| panic!("no address in {line:?}"))
         .to_string();
-    let channel = line
-        .split("clients open '")
-        .nth(1)
+    // "clients open 'CHANNEL TOKEN'"; a build without tokens said "as channel 'CHANNEL'"
+    // (kept readable so the regression tests can run against such a build).
+    let channel = ["clients open '", "as channel '"]
+        .iter()
+        .find_map(|marker| line.split(marker).nth(1))
         .and_then(|s| s.split(' ').next())
         .unwrap_or_else(|| panic!("no channel in {line:?}"))
         .trim_end_matches(['\'', ';'])
