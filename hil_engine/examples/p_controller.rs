@@ -7,6 +7,7 @@
 //! ```text
 //! p_controller --bus virtual:NAME [--kp V_PER_M] [--kff V_PER_M_PER_S]
 //!              [--die-after-ticks N] [--hang-after-ticks N] [--garbage N]
+//!              [--compute-us N]
 //! ```
 //!
 //! The tick contract (`docs/scenario.md`): after joining it sends a heartbeat; on each
@@ -21,6 +22,8 @@
 //! unknown id (0x7AB), a `Valve_Cmd` of 4 bytes (wrong DLC), a `Valve_Cmd` with a bad
 //! CRC and one with a correct CRC whose bucket command is 32.767 V (outside the DBC's
 //! ±10 V) — from a second encoder, so its real commands keep their alive sequence.
+//! `--compute-us N` waits N µs between a tick's last input and its `Valve_Cmd`, as a
+//! controller with a computation time does.
 
 use std::process::ExitCode;
 
@@ -67,6 +70,7 @@ struct Opts {
     die_after: Option<u64>,
     hang_after: Option<u64>,
     garbage_every: Option<u64>,
+    compute: std::time::Duration,
 }
 
 fn parse() -> Result<Opts, String> {
@@ -77,6 +81,7 @@ fn parse() -> Result<Opts, String> {
         die_after: None,
         hang_after: None,
         garbage_every: None,
+        compute: std::time::Duration::ZERO,
     };
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
@@ -105,6 +110,10 @@ fn parse() -> Result<Opts, String> {
                     return Err("--garbage: must be 1 or more (every N ticks)".into());
                 }
                 o.garbage_every = Some(n);
+            }
+            "--compute-us" => {
+                let us: u64 = value()?.parse().map_err(|e| format!("--compute-us: {e}"))?;
+                o.compute = std::time::Duration::from_micros(us);
             }
             other => return Err(format!("unknown argument {other}")),
         }
@@ -203,6 +212,9 @@ fn run(o: &Opts) -> Result<(), Box<dyn std::error::Error>> {
             for f in garbage(&mut genc)? {
                 bus.send(&f)?;
             }
+        }
+        if !o.compute.is_zero() {
+            std::thread::sleep(o.compute);
         }
         let cmd = ValveCmdMsg {
             volts: [u, 0.0, 0.0],

@@ -427,9 +427,15 @@ fn slurm_array_of_three_merged_equals_one_machine_and_a_requeued_task_resumes() 
     let tasks: Vec<&str> = jobs.lines().filter(|l| l.contains("JobState=")).collect();
     assert_eq!(tasks.len(), 3, "{jobs}");
     for t in &tasks {
+        // On failure, the task's own log says why.
+        let log = t
+            .split_whitespace()
+            .find_map(|f| f.strip_prefix("ArrayTaskId="))
+            .and_then(|i| i.parse().ok())
+            .map_or_else(String::new, |i: usize| read_or_empty(&task_log(i)));
         assert!(
             t.contains("JobState=COMPLETED") && t.contains("ExitCode=0:0"),
-            "{t}"
+            "{t}\nits log:\n{log}"
         );
     }
     let victim_line = tasks

@@ -82,10 +82,11 @@ fn a_two_second_real_time_run_reports_its_timing_and_passes() {
     assert_percentiles(&rt["plant_step_us"], 1000);
     assert!(num(&rt["plant_step_us"]["p50"]) > 0.0, "{rt}");
     // Deadline misses are counted (whatever their number) and every tick is accounted
-    // for: an answer with a latency, or a miss.
+    // for: an answer with a latency, a miss, or a tick the harness itself was late for.
     let misses = r["can"]["deadline_misses"].as_u64().unwrap();
     let answered = r["can"]["latency_us"]["samples"].as_u64().unwrap();
-    assert_eq!(answered + misses, 1000, "{}", r["can"]);
+    let starved = rt["starved_ticks"].as_u64().unwrap();
+    assert_eq!(answered + misses + starved, 1000, "{}", r["can"]);
     assert!(r["can"]["latency_us"]["p999"].is_number());
     for h in ["controller_latency_histogram", "cycle_lateness_histogram"] {
         let counts: u64 = rt[h]["counts"]
@@ -102,7 +103,12 @@ fn a_two_second_real_time_run_reports_its_timing_and_passes() {
         };
         assert_eq!(counts, want, "{h}: {}", rt[h]);
     }
-    for field in ["plant_overruns", "late_commands", "ticks_late_by_a_period"] {
+    for field in [
+        "plant_overruns",
+        "late_commands",
+        "ticks_late_by_a_period",
+        "starved_ticks",
+    ] {
         assert!(rt[field].is_u64(), "{field}: {rt}");
     }
     assert!(
@@ -333,4 +339,65 @@ fn every_process_of_the_controllers_group_gets_the_grants_and_the_report_says_so
         }
     }
     assert_eq!(rt["granted"]["controller_priority"], 70);
+}
+
+/// Regression (the 1-hour soak of issue 25): when the harness's machine stalled for
+/// 20 ms (a VM's vCPU descheduled: `plant_step_us.max` 10 ms), the ticks it then sent too
+/// late to be answered in time counted as the controller's deadline misses, 10 in a row
+/// tripped the safe state, and the run ended `controller_fault` — blaming the controller
+/// for the harness's lateness. Now a tick whose tick message leaves less than half a
+/// period before the next deadline is no miss of the controller's: it is counted as
+/// `realtime.starved_ticks` with a `harness_late` event, and the run goes on. The stall is
+/// made here by stopping `hil` (SIGSTOP) for 200 ms, 100 ticks, mid-run; the controller
+/// takes 300 µs per answer, so that the ticks `hil` then sends back to back, each already
+/// past its deadline, go unanswered in their window (as after the soak's stall).
+#[test]
+fn a_stalled_harness_is_not_the_controllers_deadline_miss() {
+    use std::time::Duration;
+
+    use crate::common::{Running, p_controller_cmd, run_args};
+
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = step(tmp.path(), "duration = 3.0");
+    let out = tmp.path().join("run");
+    let controller = p_controller_cmd("--compute-us 300");
+    let mut p = Running::spawn(&run_args(
+        &sc,
+        &out,
+        Some(&controller),
+        &["--mode", "realtime"],
+    ));
+    p.wait_stderr("hil: running rt_step", Duration::from_secs(30));
+    std::thread::sleep(Duration::from_millis(1200));
+    p.signal(libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(200));
+    p.signal(libc::SIGCONT);
+    let d = p.finish(Duration::from_secs(30));
+    let r = report(&out);
+    let rt = &r["realtime"];
+    assert_ne!(
+        r["verdict"], "controller_fault",
+        "{}: {}",
+        r["reason"], d.stderr
+    );
+    let starved = rt["starved_ticks"].as_u64().unwrap();
+    assert!(
+        starved >= 50,
+        "{starved} starved ticks after a 200 ms stop: {rt}"
+    );
+    let events = r["faults"].as_array().unwrap();
+    assert!(
+        events.iter().any(|e| e["kind"] == "harness_late"),
+        "no harness_late event"
+    );
+    // Every tick is one of: answered, the controller's miss, the harness's.
+    let misses = r["can"]["deadline_misses"].as_u64().unwrap();
+    let answered = r["can"]["latency_us"]["samples"].as_u64().unwrap();
+    assert_eq!(answered + misses + starved, 1500, "{}", r["can"]);
+    assert!(
+        misses < 10,
+        "{misses} misses of the controller's: {}",
+        r["can"]
+    );
+    d.assert_code(0);
 }

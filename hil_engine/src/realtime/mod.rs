@@ -173,6 +173,15 @@ impl Clock {
         self.times.lateness_us.record(late as f64 * 1e-3);
     }
 
+    /// Whether the controller had less than half a period to answer tick `k`, whose
+    /// tick message left at `sent` (the harness woke or sent late); counted if so.
+    pub fn starved(&mut self, k: u64, sent: std::time::Instant) -> bool {
+        let window = self.deadline_instant(k + 1).saturating_duration_since(sent);
+        let starved = window.as_nanos() < u128::from(self.schedule.period / 2);
+        self.times.starved_ticks += u64::from(starved);
+        starved
+    }
+
     /// Tick `k`'s deadline as an `Instant` (for the bus's receive deadline).
     pub fn deadline_instant(&self, k: u64) -> std::time::Instant {
         pacing::instant_at(self.schedule.deadline(k))

@@ -25,6 +25,9 @@ pub struct TickTimes {
     pub late_commands: u64,
     /// Ticks that started more than one period late.
     pub ticks_late_by_a_period: u64,
+    /// Ticks whose tick message the harness sent so late that the controller had less
+    /// than half a period to answer: a missing answer there is the harness's miss.
+    pub starved_ticks: u64,
 }
 
 /// `report.json`'s `realtime` object (absent in lockstep runs).
@@ -45,6 +48,13 @@ pub struct RealtimeReport {
     pub cycle_lateness_us: Latency,
     /// Ticks that started more than one period after their deadline.
     pub ticks_late_by_a_period: u64,
+    /// Ticks whose tick message went out so late (the harness or its machine stalled)
+    /// that the controller had less than half a period to answer. A missing answer in
+    /// such a tick is not the controller's deadline miss (not in `can.deadline_misses`,
+    /// not towards `max_consecutive_misses`): it is counted here and as a
+    /// `harness_late` event.
+    #[serde(default)]
+    pub starved_ticks: u64,
     /// The plant's own step time, µs.
     pub plant_step_us: Latency,
     /// Plant steps that started before the next tick's deadline and ended after it.
@@ -75,6 +85,7 @@ impl RealtimeReport {
             controller_processes: Vec::new(),
             cycle_lateness_us: t.lateness_us.latency(),
             ticks_late_by_a_period: t.ticks_late_by_a_period,
+            starved_ticks: t.starved_ticks,
             plant_step_us: t.step_us.latency(),
             plant_overruns: t.overruns,
             controller_latency_histogram: latency_us.histogram().clone(),
@@ -102,8 +113,8 @@ impl RealtimeReport {
         }
         let l = &self.cycle_lateness_us;
         s.push_str(&format!(
-            "  realtime: deadline misses {deadline_misses}, late commands {}; cycle lateness p50/p99/p99.9/max {:.1}/{:.1}/{:.1}/{:.1} us\n",
-            self.late_commands, l.p50, l.p99, l.p999, l.max
+            "  realtime: deadline misses {deadline_misses}, late commands {}, ticks the harness was late for {}; cycle lateness p50/p99/p99.9/max {:.1}/{:.1}/{:.1}/{:.1} us\n",
+            self.late_commands, self.starved_ticks, l.p50, l.p99, l.p999, l.max
         ));
         let p = &self.plant_step_us;
         s.push_str(&format!(

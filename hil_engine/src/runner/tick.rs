@@ -93,7 +93,11 @@ impl<B: RunBus> Run<'_, B> {
         // 2. The controller's answer (not waited for in the safe state or E-stop).
         let (answer, latency) = self.answer(t, safe || estopped, sync_sent)?;
         self.take_bus_events();
-        if let Some(end) = self.watchdog(t, safe, answer) {
+        // Real time: a tick message sent too late left the controller no fair window.
+        let starved = !answer
+            && !(safe || estopped)
+            && self.clock.as_mut().is_some_and(|c| c.starved(k, sync_sent));
+        if let Some(end) = self.watchdog(t, safe, answer, starved) {
             return Ok(Some(end));
         }
         // 3. The command that drives this step.
@@ -253,8 +257,9 @@ impl<B: RunBus> Run<'_, B> {
     /// The supervision after the answer of tick `self.k` (time `t`; `safe`: the safe state
     /// held at the top of the tick): an E-stop or a safe state held long enough ends the
     /// run; otherwise the answer is taken or the miss counted, and too many misses in a
-    /// row or a silent heartbeat trip the safe state.
-    fn watchdog(&mut self, t: f64, safe: bool, answer: bool) -> Option<End> {
+    /// row or a silent heartbeat trip the safe state. A tick `starved` of its window by
+    /// the harness's own lateness (real time) is no miss of the controller's.
+    fn watchdog(&mut self, t: f64, safe: bool, answer: bool, starved: bool) -> Option<End> {
         let (k, period) = (self.k, self.period);
         let limits = &self.prepared.scenario.file.controller;
         if let Some(e) = &self.watch.estop {
@@ -271,6 +276,19 @@ impl<B: RunBus> Run<'_, B> {
                 // The command is already the latest (received into `last_cmd`).
                 true => counters.consecutive_misses = 0,
                 false if self.wiring.pacing.is_none() => {}
+                false if starved => {
+                    counters.event(
+                        t,
+                        "harness_late",
+                        format!(
+                            "tick {k}: the harness sent its tick message too late for the \
+                             controller to answer by the next deadline (not the controller's miss)"
+                        ),
+                    );
+                    // Nor does it count towards the heartbeat's silence: the ticks the
+                    // harness then sends back to back take no time the controller had.
+                    self.watch.last_heartbeat_tick += 1;
+                }
                 false => {
                     counters.deadline_misses += 1;
                     counters.consecutive_misses += 1;
@@ -281,7 +299,7 @@ impl<B: RunBus> Run<'_, B> {
                     );
                 }
             }
-            let silent = (k - self.watch.last_heartbeat_tick) as f64 * period;
+            let silent = k.saturating_sub(self.watch.last_heartbeat_tick) as f64 * period;
             let stale = stale_messages(
                 &self.wiring,
                 counters,
