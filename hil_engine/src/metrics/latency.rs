@@ -211,8 +211,9 @@ mod tests {
     fn memory_does_not_grow_with_the_samples() {
         let mut r = LatencyRecorder::default();
         let before = r.hdr.distinct_values();
+        // Up to far beyond the table's highest value (an hour): saturated, not grown.
         for k in 0..2_000_000u64 {
-            r.record((k % 50_000) as f64 * 0.37);
+            r.record((k % 50_000) as f64 * 0.37 * if k % 1000 == 0 { 1e6 } else { 1.0 });
         }
         assert_eq!(r.hdr.distinct_values(), before);
         assert_eq!(r.len(), 2_000_000);

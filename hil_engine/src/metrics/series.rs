@@ -74,19 +74,9 @@ impl Extremes {
         }
     }
 
-    /// Adds a later sample: on a tie the earlier low and the later high are kept (as
-    /// [`Self::merge`] does).
+    /// Adds a later sample.
     fn add(&mut self, t: f64, y: f64) {
-        if !y.is_finite() {
-            self.broken = true;
-            return;
-        }
-        if self.lo.is_none_or(|(_, lo)| y < lo) {
-            self.lo = Some((t, y));
-        }
-        if self.hi.is_none_or(|(_, hi)| y >= hi) {
-            self.hi = Some((t, y));
-        }
+        *self = self.merge(Extremes::of(t, y));
     }
 
     /// `self` then `later`: on a tie the earlier low and the later high are kept.

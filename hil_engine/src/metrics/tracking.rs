@@ -260,7 +260,6 @@ pub struct TrackingRecorder {
     /// The previous command and the total variation so far.
     last_command: Option<f64>,
     command_tv: f64,
-    first_t: f64,
     last_t: f64,
     series: Envelope,
 }
@@ -307,9 +306,6 @@ impl TrackingRecorder {
         p_rod: f64,
     ) {
         let e = reference - position;
-        if self.errors.n == 0 {
-            self.first_t = t;
-        }
         self.last_t = t;
         self.errors.push(e);
         self.itae.push(t, e);
@@ -359,7 +355,8 @@ impl TrackingRecorder {
         }
         let nf = n as f64;
         let e = &self.errors;
-        let span = self.last_t - self.first_t;
+        // The first sample's time is the ITAE's origin.
+        let span = self.last_t - self.itae.t0.unwrap_or(self.last_t);
         let steps: Vec<StepMetrics> = self.steps.iter().filter_map(StepState::metrics).collect();
         TrackingMetrics {
             samples: n,

@@ -91,12 +91,12 @@ impl<B: RunBus> Run<'_, B> {
         // What the faults did to this tick's frames, before what the controller makes of it.
         self.take_bus_events();
         // 2. The controller's answer (not waited for in the safe state or E-stop).
-        let (answer, latency) = self.answer(t, safe || estopped, sync_sent)?;
+        let halted = safe || estopped;
+        let (answer, latency) = self.answer(t, halted, sync_sent)?;
         self.take_bus_events();
         // Real time: a tick message sent too late left the controller no fair window.
-        let starved = !answer
-            && !(safe || estopped)
-            && self.clock.as_mut().is_some_and(|c| c.starved(k, sync_sent));
+        let starved =
+            !answer && !halted && self.clock.as_mut().is_some_and(|c| c.starved(k, sync_sent));
         if let Some(end) = self.watchdog(t, safe, answer, starved) {
             return Ok(Some(end));
         }
