@@ -114,9 +114,7 @@ use crate::gains::{GainsError, check_positive};
 use crate::model::{FlowBranch, ModelTerms};
 use crate::rbf::RbfNetwork;
 use crate::smbc::{ChainState, EstimateChannel, Smbc, SmbcParams};
-use crate::{
-    Command, Controller, Diagnostics, Measurement, ObserverDiagnostics, Reference, check_inputs,
-};
+use crate::{Command, Controller, Measurement, ObserverDiagnostics, Reference, check_inputs};
 
 /// Observer parameters (`[observer]` in a gains file). See the [module docs](self).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -455,23 +453,16 @@ impl NndoSmbc {
             }
         };
         self.observer.commit(out.volts);
-        Command {
-            volts: out.volts,
-            saturated: out.saturated,
-            diagnostics: Diagnostics {
-                tracking_error: law.e1,
-                unsaturated_volts: out.unsaturated,
-                fault: None,
-                sliding: Some(out.sliding),
-                observer: Some(ObserverDiagnostics {
-                    d_hat: obs.d_hat,
-                    tau: obs.tau,
-                    theta_norm: obs.theta_norm,
-                    projected: obs.projected,
-                    u_comp: out.u_comp,
-                }),
-            },
-        }
+        out.to_command(
+            &law,
+            Some(ObserverDiagnostics {
+                d_hat: obs.d_hat,
+                tau: obs.tau,
+                theta_norm: obs.theta_norm,
+                projected: obs.projected,
+                u_comp: out.u_comp,
+            }),
+        )
     }
 }
 

@@ -165,8 +165,8 @@ use crate::filter::MeasurementFilter;
 use crate::gains::{GainsError, check_non_negative, check_positive};
 use crate::model::{FlowBranch, ModelTerms, PlantModel};
 use crate::{
-    Command, Controller, Diagnostics, Measurement, Reference, SlidingDiagnostics, VOLTS_MAX,
-    check_inputs, saturate,
+    Command, Controller, Diagnostics, Measurement, ObserverDiagnostics, Reference,
+    SlidingDiagnostics, VOLTS_MAX, check_inputs, saturate,
 };
 
 /// SMBC parameters. Defaults: the paper's (Table 2 and the PSO result).
@@ -375,6 +375,24 @@ pub struct SmbcOutput {
     pub u_comp: f64,
 }
 
+impl SmbcOutput {
+    /// The command this output is, with the law's tracking error and, for a law with an
+    /// observer, the observer's diagnostics.
+    pub fn to_command(&self, law: &SmbcLaw, observer: Option<ObserverDiagnostics>) -> Command {
+        Command {
+            volts: self.volts,
+            saturated: self.saturated,
+            diagnostics: Diagnostics {
+                tracking_error: law.e1,
+                unsaturated_volts: self.unsaturated,
+                fault: None,
+                sliding: Some(self.sliding),
+                observer,
+            },
+        }
+    }
+}
+
 /// The sliding-mode backstepping controller. Its only state is the integral `e0` of the
 /// optional integral action (none with the paper's `ki = 0`). See the [module docs](self).
 #[derive(Debug, Clone, PartialEq)]
@@ -563,18 +581,7 @@ impl Smbc {
     /// caller supplies `g3` and `f` directly).
     pub fn update_chain(&self, x: &ChainState, terms: &ModelTerms, r: &Reference) -> Command {
         let law = self.law(x, terms.f, r);
-        let out = self.command(&law, terms, 0.0);
-        Command {
-            volts: out.volts,
-            saturated: out.saturated,
-            diagnostics: Diagnostics {
-                tracking_error: law.e1,
-                unsaturated_volts: out.unsaturated,
-                fault: None,
-                sliding: Some(out.sliding),
-                observer: None,
-            },
-        }
+        self.command(&law, terms, 0.0).to_command(&law, None)
     }
 
     /// The measurement through the optional low-passes (`dt` since the previous sample;

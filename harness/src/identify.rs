@@ -224,13 +224,13 @@ pub fn excite(
     duration: f64,
 ) -> Result<Record, ExciteError> {
     let ports = plant.ports().clone();
-    let input = |name: String| ports.input_index(&name).ok_or(ExciteError::NoPort(name));
-    let output = |name: String| ports.output_index(&name).ok_or(ExciteError::NoPort(name));
+    let input = |name: String| ports.input_port(&name).ok_or(ExciteError::NoPort(name));
+    let output = |name: String| ports.output_port(&name).ok_or(ExciteError::NoPort(name));
     let u_i = input(format!("{cylinder}.valve_command"))?;
     let x_i = output(format!("{cylinder}.position"))?;
     let s_i = output(format!("{cylinder}.spool_position"))?;
-    let v_i = ports.output_index(&format!("{cylinder}.velocity"));
-    let (lo, hi) = ports.outputs()[x_i]
+    let v_i = ports.output_port(&format!("{cylinder}.velocity"));
+    let (lo, hi) = ports[x_i]
         .range
         .unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
     let margin = if (hi - lo).is_finite() {

@@ -308,28 +308,32 @@ pub struct BenchState {
     pub spool: f64,
 }
 
-/// Output indices, in [`PortSpec::outputs`] order.
+/// The outputs, in [`PortSpec::outputs`] order.
 pub mod out {
+    use crate::OutputPort;
+
     /// `<name>.position`.
-    pub const POSITION: usize = 0;
+    pub const POSITION: OutputPort = OutputPort::new(0);
     /// `<name>.velocity`.
-    pub const VELOCITY: usize = 1;
+    pub const VELOCITY: OutputPort = OutputPort::new(1);
     /// `<name>.pressure_cap`.
-    pub const PRESSURE_CAP: usize = 2;
+    pub const PRESSURE_CAP: OutputPort = OutputPort::new(2);
     /// `<name>.pressure_rod`.
-    pub const PRESSURE_ROD: usize = 3;
+    pub const PRESSURE_ROD: OutputPort = OutputPort::new(3);
     /// `<name>.load_force`.
-    pub const LOAD_FORCE: usize = 4;
+    pub const LOAD_FORCE: OutputPort = OutputPort::new(4);
     /// `<name>.spool_position`.
-    pub const SPOOL: usize = 5;
+    pub const SPOOL: OutputPort = OutputPort::new(5);
 }
 
-/// Input indices, in [`PortSpec::inputs`] order.
+/// The inputs, in [`PortSpec::inputs`] order.
 pub mod input {
+    use crate::InputPort;
+
     /// `<name>.valve_command`.
-    pub const VALVE_COMMAND: usize = 0;
+    pub const VALVE_COMMAND: InputPort = InputPort::new(0);
     /// `<name>.external_force`.
-    pub const EXTERNAL_FORCE: usize = 1;
+    pub const EXTERNAL_FORCE: InputPort = InputPort::new(1);
 }
 
 /// The bench rig plant. See the [module docs](self).

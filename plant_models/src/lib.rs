@@ -18,5 +18,5 @@ pub use excavator::{Excavator, ExcavatorParams};
 pub use faults::{
     DropoutMode, FaultClass, FaultError, FaultKind, FaultTargetSpec, SensorFaultLayer,
 };
-pub use plant::{Plant, Port, PortSpec, StepError, Unit};
+pub use plant::{InputPort, OutputPort, Plant, Port, PortSpec, StepError, Unit};
 pub use registry::{PlantFactory, Registry, RegistryError};

@@ -10,7 +10,9 @@
 //!   clock, sleeps, spawns a thread or does I/O. The runner decides lockstep or real time.
 //! * **Flat `f64` slices.** Inputs and outputs are `&[f64]` in the order of the declared
 //!   ports: no allocation per step, trivially recorded to CSV, and the same for every plant.
-//!   Look indices up once with [`PortSpec::input_index`] / [`PortSpec::output_index`].
+//!   Look ports up once by name with [`PortSpec::input_port`] / [`PortSpec::output_port`]:
+//!   they give typed handles ([`InputPort`], [`OutputPort`]) that index the slices of their
+//!   own direction and no other, so an input's place cannot be read from the outputs.
 //! * **Faults are applied by the runner.** [`Plant::set_fault`] / [`Plant::clear_fault`] at
 //!   any time between steps; sensor faults are handled generically by
 //!   [`SensorFaultLayer`](crate::faults::SensorFaultLayer) for every plant built by the
@@ -22,6 +24,7 @@
 //! the state at the *end* of the step.
 
 use std::fmt;
+use std::ops::{Index, IndexMut};
 
 use crate::faults::{FaultClass, FaultError, FaultKind, FaultTargetSpec};
 
@@ -88,6 +91,62 @@ pub struct Port {
     /// saturation; outputs: physical range), if meaningful.
     pub range: Option<(f64, f64)>,
 }
+
+/// An input of a plant, by its place in [`PortSpec::inputs`]: a handle that indexes input
+/// slices (`inputs[port]`) and the spec's inputs (`spec[port]`), and nothing else, in the
+/// spirit of rapier's typed handles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct InputPort(usize);
+
+/// An output of a plant, by its place in [`PortSpec::outputs`]: indexes output slices
+/// (`plant.outputs()[port]`) and the spec's outputs (`spec[port]`). See [`InputPort`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct OutputPort(usize);
+
+/// The handles' constructors and the slices and spec they index.
+macro_rules! port_handle {
+    ($handle:ident, $list:ident, $($values:ty),*) => {
+        impl $handle {
+            /// The handle of the port at `index`: for a plant that declares its ports in a
+            /// fixed order (its constants); others look theirs up by name.
+            pub const fn new(index: usize) -> Self {
+                Self(index)
+            }
+
+            /// The place in the slice.
+            pub const fn index(self) -> usize {
+                self.0
+            }
+        }
+
+        // A slice, and a Vec (whose own `Index` takes slice indices only, so `vec[port]`
+        // would not reach the slice's).
+        $(
+            impl Index<$handle> for $values {
+                type Output = f64;
+                fn index(&self, port: $handle) -> &f64 {
+                    &self[port.0]
+                }
+            }
+
+            impl IndexMut<$handle> for $values {
+                fn index_mut(&mut self, port: $handle) -> &mut f64 {
+                    &mut self[port.0]
+                }
+            }
+        )*
+
+        impl Index<$handle> for PortSpec {
+            type Output = Port;
+            fn index(&self, port: $handle) -> &Port {
+                &self.$list[port.0]
+            }
+        }
+    };
+}
+
+port_handle!(InputPort, inputs, [f64], Vec<f64>);
+port_handle!(OutputPort, outputs, [f64], Vec<f64>);
 
 /// A port name that is declared twice.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -183,14 +242,36 @@ impl PortSpec {
         &self.outputs
     }
 
-    /// Index of the input called `name`.
-    pub fn input_index(&self, name: &str) -> Option<usize> {
-        self.inputs.iter().position(|p| p.name == name)
+    /// The input called `name`.
+    pub fn input_port(&self, name: &str) -> Option<InputPort> {
+        self.inputs
+            .iter()
+            .position(|p| p.name == name)
+            .map(InputPort)
     }
 
-    /// Index of the output called `name`.
-    pub fn output_index(&self, name: &str) -> Option<usize> {
-        self.outputs.iter().position(|p| p.name == name)
+    /// The output called `name`.
+    pub fn output_port(&self, name: &str) -> Option<OutputPort> {
+        self.outputs
+            .iter()
+            .position(|p| p.name == name)
+            .map(OutputPort)
+    }
+
+    /// Every input's handle, in slice order.
+    pub fn input_ports(&self) -> impl Iterator<Item = (InputPort, &Port)> {
+        self.inputs
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (InputPort(i), p))
+    }
+
+    /// Every output's handle, in slice order.
+    pub fn output_ports(&self) -> impl Iterator<Item = (OutputPort, &Port)> {
+        self.outputs
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (OutputPort(i), p))
     }
 
     /// Checks an input slice against the spec: length and finiteness.
@@ -343,7 +424,7 @@ pub trait Plant: Send {
 
     /// The value of the output called `name` (sensor view), if it exists.
     fn output(&self, name: &str) -> Option<f64> {
-        self.ports().output_index(name).map(|i| self.outputs()[i])
+        self.ports().output_port(name).map(|i| self.outputs()[i])
     }
 }
 
@@ -404,7 +485,17 @@ mod tests {
             .output("a.pos", Unit::Metre, "position", None)
             .unwrap();
         assert!(spec.clone().output("a.cmd", Unit::Volt, "", None).is_err());
-        assert_eq!(spec.output_index("a.pos"), Some(0));
+        let pos = spec.output_port("a.pos").unwrap();
+        assert_eq!((pos.index(), spec[pos].unit), (0, Unit::Metre));
+        assert_eq!(spec.output_port("a.cmd"), None, "an input is no output");
+        let cmd = spec.input_port("a.cmd").unwrap();
+        assert_eq!(spec[cmd].name, "a.cmd");
+        let (mut inputs, outputs) = (vec![0.0], [0.5]);
+        inputs[cmd] = 1.5;
+        assert_eq!(
+            (inputs[cmd], outputs[..][pos], outputs[pos]),
+            (1.5, 0.5, 0.5)
+        );
         assert!(matches!(
             spec.check_inputs(&[]),
             Err(StepError::InputCount {

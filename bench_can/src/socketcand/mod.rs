@@ -52,6 +52,7 @@
 
 pub mod protocol;
 mod server;
+mod session;
 
 pub use server::{
     Access, Event, EventKind, OpenBus, Running, Server, ServerConfig, ServerStats, SocketcandError,

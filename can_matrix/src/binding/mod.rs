@@ -90,7 +90,9 @@ pub fn load(path: &Path) -> Result<Loaded, LoadError> {
     })?;
     let file: BindingFile = toml::from_str(&text).map_err(|e| LoadError::Syntax {
         path: path.to_path_buf(),
-        line: e.span().map_or(1, |s| line_at(&text, s.start)),
+        line: e
+            .span()
+            .map_or(1, |s| hil_config::locate::line_at(&text, s.start)),
         message: e.message().trim().to_string(),
     })?;
     let dir = path.parent().unwrap_or(Path::new("."));
@@ -118,46 +120,7 @@ pub fn load(path: &Path) -> Result<Loaded, LoadError> {
 
 /// The line of the deepest part of dotted/array `field` found in a binding file's
 /// text: `tx[2].signals.X` is the line of `X =` inside the third `[[tx]]` table (or of
-/// that table, if it has no such key).
+/// that table, if it has no such key); line 1 when not even the first part is there.
 fn line_of(text: &str, field: &str) -> usize {
-    let doc = match toml::de::DeTable::parse(text) {
-        Ok(d) => d,
-        Err(_) => return 1,
-    };
-    let mut span = None;
-    let mut table = Some(doc.get_ref());
-    for part in field.split('.') {
-        let (key, index) = match part.find('[') {
-            Some(i) => (
-                &part[..i],
-                part[i + 1..part.len() - 1].parse::<usize>().ok(),
-            ),
-            None => (part, None),
-        };
-        let Some(t) = table else { break };
-        let Some((k, v)) = t.get_key_value(key) else {
-            break;
-        };
-        span = Some(k.span());
-        let mut item = Some(v.get_ref());
-        if let (Some(i), Some(toml::de::DeValue::Array(a))) = (index, item) {
-            let Some(e) = a.get(i) else { break };
-            span = Some(e.span());
-            item = Some(e.get_ref());
-        }
-        table = match item {
-            Some(toml::de::DeValue::Table(t)) => Some(t),
-            _ => None,
-        };
-    }
-    span.map_or(1, |s| line_at(text, s.start))
-}
-
-/// The 1-based line of byte `offset` of `text`.
-fn line_at(text: &str, offset: usize) -> usize {
-    text.as_bytes()[..offset.min(text.len())]
-        .iter()
-        .filter(|b| **b == b'\n')
-        .count()
-        + 1
+    hil_config::locate::line_of_path(text, field).unwrap_or(1)
 }

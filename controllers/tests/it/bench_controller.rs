@@ -251,3 +251,25 @@ impl StderrText for Child {
         s
     }
 }
+
+#[test]
+fn a_bad_gains_file_is_refused_with_its_file_line_and_field_before_the_bus_is_opened() {
+    let dir = tempfile::tempdir().unwrap();
+    let gains = dir.path().join("bad.toml");
+    std::fs::write(
+        &gains,
+        "algorithm = \"smbc\"\nc = 1\nh = 150\neta = 4\nk1 = -456\nk2 = 158\n",
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_bench-controller"))
+        // No such bus: the gains are refused first, so it is never opened.
+        .args(["--bus", "virtual:no-such-bus-for-gains", "--algo", "smbc"])
+        .arg("--gains")
+        .arg(&gains)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    let want = format!("{}:5: k1: must not be negative, got -456", gains.display());
+    assert!(err.contains(&want), "{err}");
+}

@@ -51,8 +51,16 @@ fn paper_gains_load_and_build() {
 fn err(text: &str) -> GainsError {
     let e = Gains::from_toml_str(text, "gains/bad.toml").unwrap_err();
     println!("{e}");
-    assert!(e.to_string().starts_with("gains/bad.toml: "), "{e}");
+    assert!(e.to_string().starts_with("gains/bad.toml"), "{e}");
     e
+}
+
+/// The line a file's error is placed on.
+fn line(e: &GainsError) -> Option<usize> {
+    match e {
+        GainsError::File(c) => c.line,
+        other => panic!("not placed in the file: {other:?}"),
+    }
 }
 
 #[test]
@@ -61,7 +69,7 @@ fn missing_gain() {
     assert_eq!(e.field(), Some("k2"));
     assert_eq!(
         e.to_string(),
-        "gains/bad.toml: missing gain `k2` (required by `smbc`)"
+        "gains/bad.toml: k2: missing gain (required by `smbc`)"
     );
     let e = err("algorithm = \"pid\"\nkp = 1\nkd = 1\n");
     assert_eq!(e.field(), Some("ki"));
@@ -70,25 +78,26 @@ fn missing_gain() {
 #[test]
 fn negative_gain() {
     let e = err(&SMBC.replace("k1 = 456", "k1 = -456"));
-    assert_eq!(e.field(), Some("k1"));
-    assert!(e.to_string().contains("must not be negative"), "{e}");
+    assert_eq!(
+        e.to_string(),
+        "gains/bad.toml:5: k1: must not be negative, got -456"
+    );
 }
 
 #[test]
 fn nan_gain() {
     let e = err(&SMBC.replace("h = 150", "h = nan"));
-    assert_eq!(e.field(), Some("h"));
-    assert!(
-        e.to_string().contains("`h` = NaN: must be a finite number"),
-        "{e}"
+    assert_eq!(
+        e.to_string(),
+        "gains/bad.toml:3: h: must be a finite number, got NaN"
     );
     let e = err(&format!("{SMBC}[model]\nmoving_mass = nan\n"));
-    assert_eq!(e.field(), Some("model.moving_mass"));
+    assert_eq!((e.field(), line(&e)), (Some("model.moving_mass"), Some(8)));
     let e = err(&format!(
         "algorithm = \"nndo-smbc\"\n{}[observer]\nbandwidth = -1\n",
         &SMBC[19..]
     ));
-    assert_eq!(e.field(), Some("observer.bandwidth"));
+    assert_eq!((e.field(), line(&e)), (Some("observer.bandwidth"), Some(8)));
 }
 
 #[test]
@@ -96,7 +105,7 @@ fn unknown_algorithm_and_fields() {
     let e = err("algorithm = \"lqr\"\n");
     assert_eq!(
         e.to_string(),
-        "gains/bad.toml: unknown algorithm `lqr` (valid: pid, smbc, nndo-smbc)"
+        "gains/bad.toml:1: algorithm: unknown algorithm `lqr` (valid: pid, smbc, nndo-smbc)"
     );
     let e = "fuzzy".parse::<Algorithm>().unwrap_err();
     assert_eq!(
@@ -104,19 +113,26 @@ fn unknown_algorithm_and_fields() {
         "unknown algorithm `fuzzy` (valid: pid, smbc, nndo-smbc)"
     );
     let e = err(&format!("{SMBC}k3 = 1\n"));
-    assert_eq!(e.field(), Some("k3"));
-    assert!(e.to_string().contains("unknown field for `smbc`"), "{e}");
+    assert_eq!((e.field(), line(&e)), (Some("k3"), Some(7)));
+    assert!(e.to_string().contains("unknown field `k3`"), "{e}");
     let e = err(&format!("{SMBC}[model]\nmass = 1\n"));
-    assert_eq!(e.field(), Some("model"));
-    assert!(e.to_string().contains("mass"), "{e}");
+    assert_eq!((e.field(), line(&e)), (Some("model.mass"), Some(8)), "{e}");
     let e = err(&SMBC.replace("c = 1", "c = \"one\""));
-    assert_eq!(e.field(), Some("c"));
+    assert_eq!((e.field(), line(&e)), (Some("c"), Some(2)));
     let e = err("c = 1\n");
     assert_eq!(e.field(), Some("algorithm"));
+    assert!(e.to_string().contains("missing"), "{e}");
     let e = Gains::from_toml_str_for(Algorithm::Pid, SMBC, "f").unwrap_err();
-    assert!(matches!(e, GainsError::AlgorithmMismatch { .. }), "{e}");
+    assert_eq!(
+        e.to_string(),
+        "f:1: algorithm: the file is for `smbc` but `pid` was requested"
+    );
     let e = err("algorithm = ");
-    assert!(matches!(e, GainsError::Syntax { .. }));
+    assert_eq!(
+        (e.field(), line(&e)),
+        (None, Some(1)),
+        "a syntax error: {e}"
+    );
 }
 
 #[test]
@@ -177,4 +193,28 @@ fn every_shipped_gains_file_loads_and_builds() {
         }
     }
     assert!(seen >= 7, "only {seen} gains files found");
+}
+
+#[test]
+fn every_required_gain_is_refused_when_missing_and_the_tuned_ones_are_tunable() {
+    for algo in Algorithm::NAMES.map(|n| n.parse::<Algorithm>().unwrap()) {
+        let text = algo.paper_gains().to_toml_string();
+        for &gain in algo.required_gains() {
+            let without: String = text
+                .lines()
+                .filter(|l| !l.starts_with(&format!("{gain} = ")))
+                .map(|l| format!("{l}\n"))
+                .collect();
+            assert_ne!(without, text, "{algo}: the written gains have {gain}");
+            let e = Gains::from_toml_str(&without, "g.toml").unwrap_err();
+            assert_eq!(
+                e.to_string(),
+                format!("g.toml: {gain}: missing gain (required by `{algo}`)")
+            );
+        }
+        for &name in algo.paper_tuned() {
+            assert!(algo.tunable().contains(&name), "{algo}: {name}");
+            assert!(algo.required_gains().contains(&name), "{algo}: {name}");
+        }
+    }
 }

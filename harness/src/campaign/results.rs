@@ -174,6 +174,32 @@ pub struct Summary {
     pub verdict: CampaignVerdict,
 }
 
+impl Summary {
+    /// The counts in a line, as the console and `campaign.md` give them: `N of M runs
+    /// done: a pass, b fail, c controller fault, d error; pass rate x %`.
+    pub fn counts(&self) -> impl std::fmt::Display + '_ {
+        struct Counts<'a>(&'a Summary);
+        impl std::fmt::Display for Counts<'_> {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                let s = self.0;
+                write!(
+                    f,
+                    "{} of {} runs done: {} pass, {} fail, {} controller fault, {} error; \
+                     pass rate {:.1} %",
+                    s.runs_done,
+                    s.runs_planned,
+                    s.passed,
+                    s.failed,
+                    s.controller_faults,
+                    s.errors,
+                    100.0 * s.pass_rate
+                )
+            }
+        }
+        Counts(self)
+    }
+}
+
 /// Counts the results and judges the campaign criteria.
 pub fn summarize(plan: &Plan, planned: usize, results: &BTreeMap<String, RunResult>) -> Summary {
     let n = |v: &str| results.values().filter(|r| r.verdict == v).count();
@@ -485,16 +511,9 @@ fn markdown(
     );
     let _ = writeln!(
         m,
-        "**Verdict: {}** — {} of {} runs done: {} pass, {} fail, {} controller fault, {} error; \
-         pass rate {:.1} %; {} safe-state trips.\n",
+        "**Verdict: {}** — {}; {} safe-state trips.\n",
         s.verdict,
-        s.runs_done,
-        s.runs_planned,
-        s.passed,
-        s.failed,
-        s.controller_faults,
-        s.errors,
-        100.0 * s.pass_rate,
+        s.counts(),
         s.safe_state_trips
     );
     m.push_str("| campaign criterion | limit | value | result |\n|---|---|---|---|\n");

@@ -3,16 +3,16 @@
 //! Read with the machinery of scenario and plant files ([`ParamDoc`]): unknown fields are
 //! errors and serde's errors carry the line. The checks that need more than types (an empty
 //! axis, a distribution's bounds, duplicate labels) are done here and placed with
-//! [`Locator`], which finds the line of a path with array indices (`axis[2].values[1]`).
+//! the config layer's [`Locator`], which finds the line of a path with array indices
+//! (`axis[2].values[1]`).
 //! Whether a path exists in the scenario is not known here: [`super::plan`] checks every
 //! value against the scenario itself.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
-use plant_models::{ConfigError, ParamDoc};
+use hil_config::{Locator, ParamDoc};
 use serde::{Deserialize, Serialize};
-use toml::de::{DeTable, DeValue};
 
 use super::CampaignError;
 use super::draw::Draw;
@@ -227,86 +227,6 @@ enum Seeds {
     Count { count: u64 },
 }
 
-/// Where a path is in a TOML text.
-#[derive(Debug, Clone)]
-pub struct Locator {
-    file: String,
-    text: String,
-}
-
-/// One step of a path: a key or an array index.
-enum Seg<'a> {
-    Key(&'a str),
-    Index(usize),
-}
-
-fn segments(path: &str) -> Vec<Seg<'_>> {
-    let mut out = Vec::new();
-    for part in path.split('.') {
-        let (key, mut rest) = match part.find('[') {
-            Some(i) => (&part[..i], &part[i..]),
-            None => (part, ""),
-        };
-        if !key.is_empty() {
-            out.push(Seg::Key(key));
-        }
-        while let Some(r) = rest.strip_prefix('[') {
-            let Some(end) = r.find(']') else { break };
-            if let Ok(i) = r[..end].parse() {
-                out.push(Seg::Index(i));
-            }
-            rest = &r[end + 1..];
-        }
-    }
-    out
-}
-
-impl Locator {
-    /// A locator over `text`, naming it `file` in errors.
-    pub fn new(file: impl Into<String>, text: impl Into<String>) -> Self {
-        Locator {
-            file: file.into(),
-            text: text.into(),
-        }
-    }
-
-    /// The line of the deepest part of `path` the text has (`None`: not even the first).
-    pub fn line(&self, path: &str) -> Option<usize> {
-        let doc = DeTable::parse(&self.text).ok()?;
-        let mut value: Option<&DeValue<'_>> = None;
-        let mut start = None;
-        for seg in segments(path) {
-            let next = match (seg, value) {
-                (Seg::Key(k), None) => doc.get_ref().iter().find(|(key, _)| key.get_ref() == k),
-                (Seg::Key(k), Some(DeValue::Table(t))) => {
-                    t.iter().find(|(key, _)| key.get_ref() == k)
-                }
-                (Seg::Index(i), Some(DeValue::Array(a))) => {
-                    let Some(v) = a.get(i) else { break };
-                    start = Some(v.span().start);
-                    value = Some(v.get_ref());
-                    continue;
-                }
-                _ => None,
-            };
-            let Some((_, v)) = next else { break };
-            start = Some(v.span().start);
-            value = Some(v.get_ref());
-        }
-        start.map(|s| self.text[..s.min(self.text.len())].matches('\n').count() + 1)
-    }
-
-    /// An error at `field`.
-    pub fn error(&self, field: &str, message: impl Into<String>) -> CampaignError {
-        CampaignError::Field(ConfigError {
-            file: self.file.clone(),
-            line: self.line(field),
-            field: field.to_string(),
-            message: message.into(),
-        })
-    }
-}
-
 /// Flattens `[set]`: nested tables and dotted keys become dotted paths to leaves.
 fn flatten(prefix: &str, table: &toml::Table, out: &mut Vec<(String, toml::Value)>) {
     for (k, v) in table {
@@ -365,13 +285,14 @@ impl Campaign {
             e
         })?;
         let raw: RawCampaign = doc.deserialize()?;
-        let text = std::fs::read_to_string(path).map_err(CampaignError::io(path))?;
-        let loc = Locator::new(path.display().to_string(), text);
+        let loc = doc.locator();
         if !valid_label(&raw.name) || raw.name.contains('=') {
-            return Err(loc.error(
-                "name",
-                "must be a non-empty name of letters, digits, `_`, `.`, `+`",
-            ));
+            return Err(loc
+                .error(
+                    "name",
+                    "must be a non-empty name of letters, digits, `_`, `.`, `+`",
+                )
+                .into());
         }
         let dir = match path.parent() {
             Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
@@ -379,20 +300,24 @@ impl Campaign {
         };
         let scenario = dir.join(&raw.scenario);
         if !scenario.is_file() {
-            return Err(loc.error(
-                "scenario",
-                format!("no such scenario file {}", scenario.display()),
-            ));
+            return Err(loc
+                .error(
+                    "scenario",
+                    format!("no such scenario file {}", scenario.display()),
+                )
+                .into());
         }
         let c = &raw.campaign_criteria;
         if !(0.0..=1.0).contains(&c.min_pass_rate) {
-            return Err(loc.error(
-                "campaign_criteria.min_pass_rate",
-                format!(
-                    "must be a fraction within [0, 1] (0.95 = 95 %), got {}",
-                    c.min_pass_rate
-                ),
-            ));
+            return Err(loc
+                .error(
+                    "campaign_criteria.min_pass_rate",
+                    format!(
+                        "must be a fraction within [0, 1] (0.95 = 95 %), got {}",
+                        c.min_pass_rate
+                    ),
+                )
+                .into());
         }
 
         let mut set = Vec::new();
@@ -400,7 +325,9 @@ impl Campaign {
         flatten("", &raw.set, &mut flat);
         for (p, v) in flat {
             if p == "name" {
-                return Err(loc.error("set.name", "the scenario's name cannot be set"));
+                return Err(loc
+                    .error("set.name", "the scenario's name cannot be set")
+                    .into());
             }
             set.push((
                 Assignment {
@@ -427,28 +354,34 @@ impl Campaign {
         for (i, a) in raw.axis.into_iter().enumerate() {
             let axis = parse_axis(&loc, i, a, raw.seed)?;
             if !names.insert(axis.name.clone()) {
-                return Err(loc.error(
-                    &format!("axis[{i}].name"),
-                    format!("axis `{}` is defined twice", axis.name),
-                ));
+                return Err(loc
+                    .error(
+                        format!("axis[{i}].name"),
+                        format!("axis `{}` is defined twice", axis.name),
+                    )
+                    .into());
             }
             axes.push(axis);
         }
         let has_draws = axes.iter().any(|a| matches!(a.values, AxisValues::Draw(_)));
         match (has_draws, raw.draws) {
             (true, None) => {
-                return Err(loc.error(
-                    "draws",
-                    "missing: an axis draws values (`draw = {...}`), so the campaign needs \
+                return Err(loc
+                    .error(
+                        "draws",
+                        "missing: an axis draws values (`draw = {...}`), so the campaign needs \
                      `draws = N`, the number of Monte Carlo draws",
-                ));
+                    )
+                    .into());
             }
-            (true, Some(0)) => return Err(loc.error("draws", "must be >= 1")),
+            (true, Some(0)) => return Err(loc.error("draws", "must be >= 1").into()),
             (false, Some(_)) => {
-                return Err(loc.error(
-                    "draws",
-                    "no axis draws values: `draws` needs an axis with `draw = {...}`",
-                ));
+                return Err(loc
+                    .error(
+                        "draws",
+                        "no axis draws values: `draws` needs an axis with `draw = {...}`",
+                    )
+                    .into());
             }
             _ => {}
         }
@@ -468,7 +401,7 @@ impl Campaign {
 
     /// An error at `field` of the campaign file.
     pub fn error(&self, field: &str, message: impl Into<String>) -> CampaignError {
-        self.locator.error(field, message)
+        self.locator.error(field, message).into()
     }
 }
 
@@ -486,35 +419,41 @@ fn parse_axis(loc: &Locator, i: usize, a: RawAxis, seed: u64) -> Result<Axis, Ca
     .filter_map(|(n, g)| g.then_some(n))
     .collect();
     if given.len() != 1 {
-        return Err(loc.error(
-            &f,
-            format!(
-                "an axis has exactly one of `values`, `grid`, `draw` (with `path`), `faults`, \
+        return Err(loc
+            .error(
+                &f,
+                format!(
+                    "an axis has exactly one of `values`, `grid`, `draw` (with `path`), `faults`, \
                  `controllers`, `seeds`; this one has {}",
-                if given.is_empty() {
-                    "none".to_string()
-                } else {
-                    given.join(", ")
-                }
-            ),
-        ));
+                    if given.is_empty() {
+                        "none".to_string()
+                    } else {
+                        given.join(", ")
+                    }
+                ),
+            )
+            .into());
     }
     let what = given[0];
     let param = matches!(what, "values" | "grid" | "draw");
     match (&a.path, param) {
         (None, true) => {
-            return Err(loc.error(
-                &f,
-                format!(
-                    "missing field `path`: the scenario field or plant parameter `{what}` sets"
-                ),
-            ));
+            return Err(loc
+                .error(
+                    &f,
+                    format!(
+                        "missing field `path`: the scenario field or plant parameter `{what}` sets"
+                    ),
+                )
+                .into());
         }
         (Some(_), false) => {
-            return Err(loc.error(
-                &format!("{f}.path"),
-                format!("`{what}` axes set their own fields: no `path`"),
-            ));
+            return Err(loc
+                .error(
+                    format!("{f}.path"),
+                    format!("`{what}` axes set their own fields: no `path`"),
+                )
+                .into());
         }
         _ => {}
     }
@@ -522,21 +461,25 @@ fn parse_axis(loc: &Locator, i: usize, a: RawAxis, seed: u64) -> Result<Axis, Ca
         && (p.trim().is_empty() || p.contains(' ') || p == "name" || p.starts_with("faults[+]"))
     {
         return Err(loc.error(
-            &format!("{f}.path"),
+            format!("{f}.path"),
             format!("`{p}` is not a settable dotted path (e.g. `duration`, `plant.params.cylinder.bulk_modulus`)"),
-        ));
+        ).into());
     }
     if a.labels.is_some() && what != "values" {
-        return Err(loc.error(
-            &format!("{f}.labels"),
-            "`labels` name the entries of `values`",
-        ));
+        return Err(loc
+            .error(
+                format!("{f}.labels"),
+                "`labels` name the entries of `values`",
+            )
+            .into());
     }
     if a.integer && !matches!(what, "grid" | "draw") {
-        return Err(loc.error(
-            &format!("{f}.integer"),
-            "`integer` rounds `grid` and `draw` values",
-        ));
+        return Err(loc
+            .error(
+                format!("{f}.integer"),
+                "`integer` rounds `grid` and `draw` values",
+            )
+            .into());
     }
     let kind = match what {
         "faults" => AxisKind::Faults,
@@ -551,10 +494,12 @@ fn parse_axis(loc: &Locator, i: usize, a: RawAxis, seed: u64) -> Result<Axis, Ca
         AxisKind::Seeds => "seed".into(),
     });
     if !valid_label(&name) || name.contains('=') {
-        return Err(loc.error(
-            &format!("{f}.name"),
-            format!("`{name}`: names are letters, digits, `_`, `.`, `+`"),
-        ));
+        return Err(loc
+            .error(
+                format!("{f}.name"),
+                format!("`{name}`: names are letters, digits, `_`, `.`, `+`"),
+            )
+            .into());
     }
     let path = a.path.clone();
     let assign = |value: toml::Value| {
@@ -570,10 +515,12 @@ fn parse_axis(loc: &Locator, i: usize, a: RawAxis, seed: u64) -> Result<Axis, Ca
             if let Some(l) = &a.labels
                 && l.len() != vals.len()
             {
-                return Err(loc.error(
-                    &format!("{f}.labels"),
-                    format!("{} labels for {} values", l.len(), vals.len()),
-                ));
+                return Err(loc
+                    .error(
+                        format!("{f}.labels"),
+                        format!("{} labels for {} values", l.len(), vals.len()),
+                    )
+                    .into());
             }
             let mut out = Vec::new();
             for (j, v) in vals.into_iter().enumerate() {
@@ -584,10 +531,12 @@ fn parse_axis(loc: &Locator, i: usize, a: RawAxis, seed: u64) -> Result<Axis, Ca
                     }
                     None if matches!(v, toml::Value::String(_)) => label_of(&v),
                     None => {
-                        return Err(loc.error(
-                            &format!("{f}.values[{j}]"),
-                            "arrays and tables need `labels = [...]` (one label per value)",
-                        ));
+                        return Err(loc
+                            .error(
+                                format!("{f}.values[{j}]"),
+                                "arrays and tables need `labels = [...]` (one label per value)",
+                            )
+                            .into());
                     }
                 };
                 let shown = if numeric(&v) {
@@ -613,16 +562,20 @@ fn parse_axis(loc: &Locator, i: usize, a: RawAxis, seed: u64) -> Result<Axis, Ca
             });
             let gf = format!("{f}.grid");
             if !(g.from.is_finite() && g.to.is_finite()) {
-                return Err(loc.error(&gf, "`from` and `to` must be finite numbers"));
+                return Err(loc
+                    .error(&gf, "`from` and `to` must be finite numbers")
+                    .into());
             }
             if g.steps == 0 {
-                return Err(loc.error(&format!("{gf}.steps"), "must be >= 1"));
+                return Err(loc.error(format!("{gf}.steps"), "must be >= 1").into());
             }
             if g.scale == GridScale::Log && (g.from <= 0.0 || g.to <= 0.0) {
-                return Err(loc.error(
-                    &format!("{gf}.scale"),
-                    format!("`log` needs from and to > 0, got {} and {}", g.from, g.to),
-                ));
+                return Err(loc
+                    .error(
+                        format!("{gf}.scale"),
+                        format!("`log` needs from and to > 0, got {} and {}", g.from, g.to),
+                    )
+                    .into());
             }
             let mut out = Vec::new();
             for k in 0..g.steps {
@@ -648,7 +601,7 @@ fn parse_axis(loc: &Locator, i: usize, a: RawAxis, seed: u64) -> Result<Axis, Ca
         "draw" => {
             let d = a.draw.clone().expect("checked above");
             d.check()
-                .map_err(|(field, m)| loc.error(&format!("{f}.draw.{field}"), m))?;
+                .map_err(|(field, m)| loc.error(format!("{f}.draw.{field}"), m))?;
             AxisValues::Draw(d)
         }
         "faults" => {
@@ -658,15 +611,15 @@ fn parse_axis(loc: &Locator, i: usize, a: RawAxis, seed: u64) -> Result<Axis, Ca
                 let label = match t.remove("label") {
                     Some(toml::Value::String(s)) => s,
                     Some(v) => {
-                        return Err(
-                            loc.error(&format!("{vf}.label"), format!("must be a string, got {v}"))
-                        );
+                        return Err(loc
+                            .error(format!("{vf}.label"), format!("must be a string, got {v}"))
+                            .into());
                     }
                     None => match t.get("kind") {
                         Some(toml::Value::String(k)) => k.clone(),
                         _ if t.is_empty() => "none".into(),
                         _ => {
-                            return Err(loc.error(&vf, "needs a `label` (or a `kind`)"));
+                            return Err(loc.error(&vf, "needs a `label` (or a `kind`)").into());
                         }
                     },
                 };
@@ -697,7 +650,9 @@ fn parse_axis(loc: &Locator, i: usize, a: RawAxis, seed: u64) -> Result<Axis, Ca
                     Command::Argv(v) => v,
                 };
                 if argv.is_empty() || argv[0].is_empty() {
-                    return Err(loc.error(&format!("{vf}.command"), "must name a program"));
+                    return Err(loc
+                        .error(format!("{vf}.command"), "must name a program")
+                        .into());
                 }
                 out.push(AxisValue {
                     shown: toml::Value::String(c.label.clone()),
@@ -721,7 +676,9 @@ fn parse_axis(loc: &Locator, i: usize, a: RawAxis, seed: u64) -> Result<Axis, Ca
             let mut out = Vec::new();
             for (j, s) in seeds.into_iter().enumerate() {
                 if s > i64::MAX as u64 {
-                    return Err(loc.error(&format!("{f}.seeds[{j}]"), "must fit a TOML integer"));
+                    return Err(loc
+                        .error(format!("{f}.seeds[{j}]"), "must fit a TOML integer")
+                        .into());
                 }
                 out.push(AxisValue {
                     label: format!("{name}={s}"),
@@ -738,10 +695,12 @@ fn parse_axis(loc: &Locator, i: usize, a: RawAxis, seed: u64) -> Result<Axis, Ca
     };
     if let AxisValues::List(l) = &values {
         if l.is_empty() {
-            return Err(loc.error(
-                &format!("{f}.{what}"),
-                format!("axis `{name}` is empty: it needs at least one value"),
-            ));
+            return Err(loc
+                .error(
+                    format!("{f}.{what}"),
+                    format!("axis `{name}` is empty: it needs at least one value"),
+                )
+                .into());
         }
         let mut seen = BTreeSet::new();
         for v in l {
@@ -752,13 +711,15 @@ fn parse_axis(loc: &Locator, i: usize, a: RawAxis, seed: u64) -> Result<Axis, Ca
                         "label `{}`: labels are letters, digits, `_`, `.`, `+`, `=` (they make the run ids)",
                         v.label
                     ),
-                ));
+                ).into());
             }
             if !seen.insert(v.label.clone()) {
-                return Err(loc.error(
-                    &v.field,
-                    format!("label `{}` appears twice in axis `{name}`", v.label),
-                ));
+                return Err(loc
+                    .error(
+                        &v.field,
+                        format!("label `{}` appears twice in axis `{name}`", v.label),
+                    )
+                    .into());
             }
         }
     }

@@ -248,16 +248,10 @@ pub fn run(a: Args) -> CliResult {
 
 fn report_summary(plan: &Plan, s: &Summary, dir: &std::path::Path) {
     println!(
-        "campaign {}  verdict {}  {} of {} runs: {} pass, {} fail, {} controller fault, {} error; pass rate {:.1} %",
+        "campaign {}  verdict {}  {}",
         plan.campaign,
         s.verdict,
-        s.runs_done,
-        s.runs_planned,
-        s.passed,
-        s.failed,
-        s.controller_faults,
-        s.errors,
-        100.0 * s.pass_rate
+        s.counts()
     );
     for c in &s.criteria {
         println!(

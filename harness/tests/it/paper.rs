@@ -297,7 +297,8 @@ fn paper_with_a_bad_gains_file_is_invalid_input_naming_file_and_field() {
     d.assert_code(2);
     let bad = gains.join("smbc_bench.toml").display().to_string();
     assert!(
-        d.stderr.contains(&bad) && d.stderr.contains("`not_a_gain`: unknown field"),
+        d.stderr
+            .contains(&format!("{bad}:1: not_a_gain: unknown field `not_a_gain`")),
         "{}",
         d.stderr
     );

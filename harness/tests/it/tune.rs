@@ -305,20 +305,26 @@ fn bad_input_exits_2_with_a_clear_message() {
         &["--params", "k1,velocity_filter_hz"],
         "`velocity_filter_hz`: is off (absent) in these gains",
     );
+    // A gains file's errors name its file, line and field, as every file's do.
     check(
         &SLOW_SMBC.replace("k2 = 5.0\n", ""),
         &[],
-        "missing gain `k2`",
+        "start.toml: k2: missing gain (required by `smbc`)",
     );
     check(
         &SLOW_SMBC.replace("k2 = 5.0", "k2 = -5.0"),
         &[],
-        "`k2` = -5: must not be negative",
+        "start.toml:6: k2: must not be negative, got -5",
     );
     check(
         &SLOW_SMBC.replace("k2 = 5.0", "k2 = nan"),
         &[],
-        "`k2` = NaN: must be a finite number",
+        "start.toml:6: k2: must be a finite number, got NaN",
+    );
+    check(
+        &format!("{SLOW_SMBC}k3 = 1.0\n"),
+        &[],
+        "start.toml:7: k3: unknown field `k3`",
     );
     check(SLOW_SMBC, &["--range", "kp=1..10"], "not a tuned parameter");
     check(

@@ -119,7 +119,7 @@ use bench_can::{BusError, BusSpec, OpenError};
 use can_matrix::binding::Binding;
 use can_matrix::dbc::DbcError;
 use can_matrix::interaction::TxSchedule;
-use plant_models::{FaultError, StepError};
+use plant_models::{FaultError, OutputPort, StepError};
 
 use crate::metrics::{PeriodRecorder, TrackingRecorder};
 use crate::realtime::{self, RealtimeOptions};
@@ -326,7 +326,7 @@ struct Run<'a, B: RunBus> {
     /// The cylinders' names, in `prepared.cylinders` order.
     names: Vec<String>,
     /// The plant outputs recorded besides the cylinders' ([`recorded_outputs`]).
-    outputs: Vec<(usize, String)>,
+    outputs: Vec<(OutputPort, String)>,
     /// The scenario's mode is real time.
     realtime: bool,
     /// The control period, s and ns.
@@ -396,9 +396,9 @@ fn wire_config(binding: &Binding) -> WireConfig {
 }
 
 /// The plant outputs `signals.csv` records besides the cylinders' (joint angles, soil,
-/// collisions, ...): every output no cylinder of the run reads, by index and port name.
-pub fn recorded_outputs(prepared: &Prepared) -> Vec<(usize, String)> {
-    let used: Vec<usize> = prepared
+/// collisions, ...): every output no cylinder of the run reads, with its port name.
+pub fn recorded_outputs(prepared: &Prepared) -> Vec<(OutputPort, String)> {
+    let used: Vec<OutputPort> = prepared
         .cylinders
         .iter()
         .flat_map(|c| {
@@ -416,9 +416,7 @@ pub fn recorded_outputs(prepared: &Prepared) -> Vec<(usize, String)> {
     prepared
         .plant
         .ports()
-        .outputs()
-        .iter()
-        .enumerate()
+        .output_ports()
         .filter(|(i, _)| !used.contains(i))
         .map(|(i, p)| (i, p.name.clone()))
         .collect()

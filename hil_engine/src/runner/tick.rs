@@ -15,6 +15,7 @@ use bench_can::frame::CanAnyFrame;
 use bench_can::{BusError, CanBus, Received};
 
 use can_matrix::binding::OnTimeout;
+use plant_models::OutputPort;
 
 use super::inbound::Counters;
 use super::{End, Run, RunBus, RunError, SAFE_STATE_HOLD_S, plant_faults};
@@ -363,7 +364,7 @@ impl<B: RunBus> Run<'_, B> {
             if let Some(f) = c.external_force {
                 self.inputs[f] = load;
             }
-            let tv = |i: Option<usize>| i.map_or(0.0, |i| truth[i]);
+            let tv = |i: Option<OutputPort>| i.map_or(0.0, |i| truth[i]);
             self.rows[i] = CylinderRow {
                 reference: self.refs[i].position,
                 position: truth[c.position],

@@ -37,7 +37,6 @@ use std::path::Path;
 
 use bench_can::faults::{Fault, FaultPlan, FaultSpec, FaultSpecError};
 use plant_models::{ConfigError, FaultClass, FaultKind, Plant};
-use toml::de::{DeTable, DeValue};
 
 /// The bus fault kinds, as written.
 const BUS_KINDS: [&str; 9] = [
@@ -109,31 +108,21 @@ impl FaultSchedule {
     }
 }
 
-/// Where fields of `[[faults]]` entries are in the file.
-struct Locator {
-    file: String,
-    text: String,
+/// Where fields of `[[faults]]` entries are in the file: the config layer's locator,
+/// asked by entry index and field.
+struct Locator(hil_config::Locator);
+
+fn entry_path(i: usize, field: Option<&str>) -> String {
+    match field {
+        Some(f) => format!("faults[{i}].{f}"),
+        None => format!("faults[{i}]"),
+    }
 }
 
 impl Locator {
     /// The line of `faults[i].field` (or of the entry when the field is absent).
     fn line(&self, i: usize, field: Option<&str>) -> Option<usize> {
-        let doc = DeTable::parse(&self.text).ok()?;
-        let (_, faults) = doc
-            .get_ref()
-            .iter()
-            .find(|(k, _)| k.get_ref().as_ref() == "faults")?;
-        let DeValue::Array(items) = faults.get_ref() else {
-            return Some(line_of(&self.text, faults.span().start));
-        };
-        let item = items.get(i)?;
-        let mut start = item.span().start;
-        if let (Some(f), DeValue::Table(t)) = (field, item.get_ref())
-            && let Some((_, v)) = t.iter().find(|(k, _)| k.get_ref().as_ref() == f)
-        {
-            start = v.span().start;
-        }
-        Some(line_of(&self.text, start))
+        self.0.line(&entry_path(i, field))
     }
 
     /// Deserialises what is left of entry `i` into `T`; serde's complaint is reported at
@@ -178,24 +167,8 @@ impl Locator {
     }
 
     fn error(&self, i: usize, field: Option<&str>, message: impl Into<String>) -> ConfigError {
-        ConfigError {
-            file: self.file.clone(),
-            line: self.line(i, field),
-            field: match field {
-                Some(f) => format!("faults[{i}].{f}"),
-                None => format!("faults[{i}]"),
-            },
-            message: message.into(),
-        }
+        self.0.error(entry_path(i, field), message)
     }
-}
-
-fn line_of(text: &str, offset: usize) -> usize {
-    text[..offset.min(text.len())]
-        .bytes()
-        .filter(|&b| b == b'\n')
-        .count()
-        + 1
 }
 
 /// The field a serde message is about (`unknown field `x``, `missing field `x``).
@@ -221,17 +194,17 @@ fn spec_error_field(e: &FaultSpecError) -> Option<&'static str> {
     }
 }
 
-/// Stage 1: parses and checks the `[[faults]]` entries of `path` (already read as TOML
-/// tables by the scenario's deserialiser).
-pub fn parse(path: &Path, entries: &[toml::Table]) -> Result<FaultSchedule, ConfigError> {
+/// Stage 1: parses and checks the `[[faults]]` entries of `file` (already read as TOML
+/// tables by the scenario's deserialiser; the file's text places the errors).
+pub fn parse(
+    file: hil_config::Locator,
+    entries: &[toml::Table],
+) -> Result<FaultSchedule, ConfigError> {
     let mut out = FaultSchedule::default();
     if entries.is_empty() {
         return Ok(out);
     }
-    let loc = Locator {
-        file: path.display().to_string(),
-        text: std::fs::read_to_string(path).unwrap_or_default(),
-    };
+    let loc = Locator(file);
     let plant_kinds = PLANT_KINDS.map(|c| c.name());
     for (i, entry) in entries.iter().enumerate() {
         let mut t = entry.clone();
@@ -440,21 +413,12 @@ mod tests {
     use super::*;
 
     fn parse_text(text: &str) -> Result<FaultSchedule, ConfigError> {
-        let dir = std::env::temp_dir().join(format!("hil-faults-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join(format!(
-            "{:x}.toml",
-            text.len() * 7919 + text.as_bytes()[0] as usize
-        ));
-        std::fs::write(&path, text).unwrap();
         #[derive(serde::Deserialize)]
         struct F {
             faults: Vec<toml::Table>,
         }
         let f: F = toml::from_str(text).unwrap();
-        let r = parse(&path, &f.faults);
-        let _ = std::fs::remove_file(&path);
-        r
+        parse(hil_config::Locator::new("f.toml", text), &f.faults)
     }
 
     #[test]

@@ -14,15 +14,15 @@
 use std::sync::Arc;
 
 use can_matrix::binding::{BoundSignal, Loaded, RxMessage, RxRole, TxMessage, units};
-use plant_models::Plant;
+use plant_models::{InputPort, OutputPort, Plant};
 
 use super::Mode;
 
 /// Where a sent signal's value comes from (before its conversion).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum SourceKind {
-    /// A plant output (the sensor view), by index.
-    Output(usize),
+    /// A plant output (the sensor view).
+    Output(OutputPort),
     /// Part of a controlled cylinder's reference (by index in the run's cylinders).
     Reference {
         /// The cylinder.
@@ -95,8 +95,8 @@ pub struct Source {
 /// Where a received signal's value goes (after its conversion).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum SinkKind {
-    /// A plant input, by index.
-    Input(usize),
+    /// A plant input.
+    Input(InputPort),
     /// Who asked for an E-stop (a state name).
     EstopSource,
     /// Why (a state name).
@@ -151,7 +151,7 @@ pub struct BusWiring {
     /// The binding's `rx` index of the heartbeat, if any.
     pub heartbeat: Option<usize>,
     /// The plant inputs the controller drives (zero when the plant is halted).
-    pub commanded: Vec<usize>,
+    pub commanded: Vec<InputPort>,
 }
 
 /// What does not fit: a field of the binding file and what is wrong.
@@ -346,10 +346,8 @@ pub fn wire(loaded: Arc<Loaded>, facts: &RunFacts<'_>) -> Result<BusWiring, Vec<
         let mut sources = Vec::new();
         for s in &m.signals {
             let sig = &def.signals()[s.signal];
-            let (kind, unit, range) = if let Some(o) =
-                ports.outputs().iter().position(|p| p.name == s.port)
-            {
-                let p = &ports.outputs()[o];
+            let (kind, unit, range) = if let Some(o) = ports.output_port(&s.port) {
+                let p = &ports[o];
                 (SourceKind::Output(o), p.unit.symbol(), p.range)
             } else if s.port == "status.mode" {
                 let raw = |name: &str| {
@@ -448,7 +446,7 @@ pub fn wire(loaded: Arc<Loaded>, facts: &RunFacts<'_>) -> Result<BusWiring, Vec<
     // Every controlled cylinder's valve must be driven by something the controller sends.
     for c in facts.cylinders {
         let port = format!("{c}.valve_command");
-        if let Some(i) = ports.inputs().iter().position(|p| p.name == port)
+        if let Some(i) = ports.input_port(&port)
             && !commanded.contains(&i)
         {
             errors.push(werr(
@@ -493,7 +491,7 @@ fn rx_sinks(
     def: &can_matrix::dbc::MessageDef,
     m: &RxMessage,
     facts: &RunFacts<'_>,
-    commanded: &mut Vec<usize>,
+    commanded: &mut Vec<InputPort>,
     errors: &mut Vec<WiringError>,
 ) -> Vec<Sink> {
     let ports = facts.plant.ports();
@@ -509,9 +507,9 @@ fn rx_sinks(
             "estop.source" => state(SinkKind::EstopSource),
             "estop.reason" => state(SinkKind::EstopReason),
             "controller.state" => state(SinkKind::ControllerState),
-            port => match ports.inputs().iter().position(|p| p.name == port) {
+            port => match ports.input_port(port) {
                 Some(i) => {
-                    let p = &ports.inputs()[i];
+                    let p = &ports[i];
                     match scale_of(s, p.unit.symbol(), sig.unit()) {
                         Ok(k) => {
                             if let Err(e) = check_carry(s, sig, p.range, k, p.unit.symbol(), false)

@@ -111,8 +111,9 @@ impl<P: Plant> SensorFaultLayer<P> {
         }
     }
 
+    /// The place of output `target` in the layer's per-output tables.
     fn port(&self, target: &str) -> Option<usize> {
-        self.inner.ports().output_index(target)
+        self.inner.ports().output_port(target).map(|p| p.index())
     }
 
     fn unknown_target(&self, target: &str) -> FaultError {

@@ -33,7 +33,7 @@ fn halving_the_step_changes_a_5s_trajectory_by_less_than_10_um() {
     let coarse = trajectory(default);
     let fine = trajectory(default / 2.0);
     let finer = trajectory(default / 4.0);
-    let max_diff = |a: &[Vec<f64>], b: &[Vec<f64>], i: usize| {
+    let max_diff = |a: &[Vec<f64>], b: &[Vec<f64>], i: plant_models::OutputPort| {
         a.iter()
             .zip(b)
             .map(|(a, b)| (a[i] - b[i]).abs())

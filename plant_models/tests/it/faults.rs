@@ -314,7 +314,7 @@ mod excavator {
     }
 
     fn get(p: &dyn Plant, o: &[f64], name: &str) -> f64 {
-        o[p.ports().output_index(name).unwrap()]
+        o[p.ports().output_port(name).unwrap()]
     }
 
     /// Rod travel of cylinder `c` over `n` steps of `u`, with and without `fault` on `target`.
