@@ -21,7 +21,7 @@ use std::path::Path;
 use serde::de::DeserializeOwned;
 use toml::de::DeTable;
 
-use crate::locate::{line_at, line_of_path, path_at};
+use crate::locate::{line_at, line_of_path, toml_error};
 use crate::{ConfigError, FieldError, Locator};
 
 #[derive(Debug, Clone)]
@@ -137,11 +137,11 @@ impl ParamDoc {
         let mut table: toml::Table = match &self.text {
             Some(text) => {
                 if let Err(e) = toml::from_str::<T>(text) {
-                    return Err(self.serde_error_in_text(text, &e));
+                    return Err(toml_error(&self.source, text, &e));
                 }
                 // Cannot fail: the text parsed above.
                 text.parse()
-                    .map_err(|e: toml::de::Error| self.serde_error_in_text(text, &e))?
+                    .map_err(|e: toml::de::Error| toml_error(&self.source, text, &e))?
             }
             None => toml::Table::new(),
         };
@@ -198,16 +198,6 @@ impl ParamDoc {
             line,
             field: e.field,
             message: e.message,
-        }
-    }
-
-    fn serde_error_in_text(&self, text: &str, e: &toml::de::Error) -> ConfigError {
-        let start = e.span().map(|s| s.start);
-        ConfigError {
-            file: self.source.clone(),
-            line: start.map(|s| line_at(text, s)),
-            field: start.and_then(|s| path_at(text, s)).unwrap_or_default(),
-            message: e.message().to_owned(),
         }
     }
 }

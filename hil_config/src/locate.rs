@@ -62,13 +62,19 @@ impl Locator {
     /// A parser's error (syntax, or serde's complaint about a field), on the line of its
     /// span and named by the path found there.
     pub fn toml_error(&self, e: &toml::de::Error) -> ConfigError {
-        let start = e.span().map(|s| s.start);
-        ConfigError {
-            file: self.file.clone(),
-            line: start.map(|s| line_at(&self.text, s)),
-            field: start.and_then(|s| self.path_at(s)).unwrap_or_default(),
-            message: e.message().trim().to_owned(),
-        }
+        toml_error(&self.file, &self.text, e)
+    }
+}
+
+/// A parser's error about `text` (named `file`), on the line of its span and named by the
+/// path found there ([`Locator::toml_error`], for a text that is not a [`Locator`]'s).
+pub fn toml_error(file: &str, text: &str, e: &toml::de::Error) -> ConfigError {
+    let start = e.span().map(|s| s.start);
+    ConfigError {
+        file: file.to_owned(),
+        line: start.map(|s| line_at(text, s)),
+        field: start.and_then(|s| path_at(text, s)).unwrap_or_default(),
+        message: e.message().to_owned(),
     }
 }
 

@@ -258,14 +258,6 @@ impl PortSpec {
             .map(OutputPort)
     }
 
-    /// Every input's handle, in slice order.
-    pub fn input_ports(&self) -> impl Iterator<Item = (InputPort, &Port)> {
-        self.inputs
-            .iter()
-            .enumerate()
-            .map(|(i, p)| (InputPort(i), p))
-    }
-
     /// Every output's handle, in slice order.
     pub fn output_ports(&self) -> impl Iterator<Item = (OutputPort, &Port)> {
         self.outputs

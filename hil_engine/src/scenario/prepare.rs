@@ -340,9 +340,7 @@ fn cylinder_order(name: &str, ports: &plant_models::PortSpec) -> u64 {
         return i as u64;
     }
     let declared = ports
-        .inputs()
-        .iter()
-        .position(|p| p.name == format!("{name}.valve_command"))
-        .unwrap_or(usize::MAX / 2);
+        .input_port(&format!("{name}.valve_command"))
+        .map_or(usize::MAX / 2, InputPort::index);
     (BENCH_CYLINDERS.len() + declared) as u64
 }
