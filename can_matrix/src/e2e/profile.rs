@@ -194,9 +194,13 @@ pub struct Protection {
     scheme: Scheme,
 }
 
-const P1_CRC: CrcAlgorithm = CrcAlgorithm::W8(&crc::CRC_8_GSM_A);
-const P2_CRC: CrcAlgorithm = CrcAlgorithm::W8(&crc::CRC_8_AUTOSAR);
-const HIL_CRC: CrcAlgorithm = CrcAlgorithm::W8(&crc::CRC_8_SAE_J1850);
+// Statics, not consts: the engines' tables exist once (see catalogue.rs).
+static P1_CRC_ENGINE: crc::Crc<u8> = crc::Crc::<u8>::new(&crc::CRC_8_GSM_A);
+static P2_CRC_ENGINE: crc::Crc<u8> = crc::Crc::<u8>::new(&crc::CRC_8_AUTOSAR);
+static HIL_CRC_ENGINE: crc::Crc<u8> = crc::Crc::<u8>::new(&crc::CRC_8_SAE_J1850);
+const P1_CRC: CrcAlgorithm = CrcAlgorithm::W8(&P1_CRC_ENGINE);
+const P2_CRC: CrcAlgorithm = CrcAlgorithm::W8(&P2_CRC_ENGINE);
+const HIL_CRC: CrcAlgorithm = CrcAlgorithm::W8(&HIL_CRC_ENGINE);
 
 impl ProfileSpec {
     /// The profile's name in bindings.
@@ -454,14 +458,20 @@ impl Protection {
 
     /// The CRC of a payload whose counter is `counter`.
     fn crc_of(&self, payload: &[u8], counter: u64) -> u64 {
-        let body: Vec<u8> = self
-            .covered
-            .iter()
-            .filter_map(|&i| payload.get(i).copied())
-            .collect();
+        // The covered bytes, on the stack: at most a CAN FD payload's 64.
+        let mut buf = [0u8; 64];
+        let mut n = 0;
+        for (d, b) in buf
+            .iter_mut()
+            .zip(self.covered.iter().filter_map(|&i| payload.get(i)))
+        {
+            *d = *b;
+            n += 1;
+        }
+        let body = &buf[..n];
         match &self.scheme {
             Scheme::None => 0,
-            Scheme::Generic { algorithm, data_id } => algorithm.checksum(&[data_id, &body]),
+            Scheme::Generic { algorithm, data_id } => algorithm.checksum(&[data_id, body]),
             Scheme::P1 { data_id, mode, .. } => {
                 let [lo, hi] = data_id.to_le_bytes();
                 let id: Vec<u8> = match mode {
@@ -471,11 +481,11 @@ impl Protection {
                     P1Mode::Alt => vec![hi],
                     P1Mode::Nibble => vec![lo, 0],
                 };
-                P1_CRC.checksum(&[&id, &body])
+                P1_CRC.checksum(&[&id, body])
             }
             Scheme::P2 { list } => {
                 let id = list[(counter % 16) as usize];
-                P2_CRC.checksum(&[&body, &[id]])
+                P2_CRC.checksum(&[body, &[id]])
             }
         }
     }

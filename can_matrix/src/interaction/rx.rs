@@ -119,33 +119,34 @@ pub fn decode(binding: &Binding, frame: &CanAnyFrame) -> Result<RxFrame, RxError
     };
     let msg = &binding.rx[m];
     let def = binding.rx_def(msg);
-    let (id, name) = (id_text(frame), def.name().to_string());
+    // The texts only for an error: a good frame (every frame, nearly) formats nothing.
+    let (id, name) = (|| id_text(frame), || def.name().to_string());
     let payload = match frame {
         CanAnyFrame::Normal(f) if !def.is_fd() => f.data(),
         CanAnyFrame::Fd(f) if def.is_fd() => f.data(),
         CanAnyFrame::Normal(_) | CanAnyFrame::Fd(_) => {
             return Err(RxError::WrongFormat {
-                id,
+                id: id(),
                 what: if def.is_fd() {
                     "a classical frame; the DBC says CAN FD".into()
                 } else {
                     "a CAN FD frame; the DBC says classical".into()
                 },
-                message: name,
+                message: name(),
             });
         }
         CanAnyFrame::Remote(_) | CanAnyFrame::Error(_) => {
             return Err(RxError::WrongFormat {
-                id,
+                id: id(),
                 what: "not a data frame".into(),
-                message: name,
+                message: name(),
             });
         }
     };
     if payload.len() != def.size() {
         return Err(RxError::WrongLength {
-            id,
-            message: name,
+            id: id(),
+            message: name(),
             len: payload.len(),
             expected: def.size(),
         });
@@ -153,8 +154,8 @@ pub fn decode(binding: &Binding, frame: &CanAnyFrame) -> Result<RxFrame, RxError
     let checked = msg.protection.check(payload);
     if checked.crc_ok == Some(false) {
         return Err(RxError::Crc {
-            id,
-            message: name,
+            id: id(),
+            message: name(),
             profile: msg.protection.profile(),
         });
     }
@@ -170,8 +171,8 @@ pub fn decode(binding: &Binding, frame: &CanAnyFrame) -> Result<RxFrame, RxError
         if !sig.in_range(v) {
             let (min, max) = (sig.min(), sig.max());
             return Err(RxError::OutOfRange {
-                id,
-                message: name,
+                id: id(),
+                message: name(),
                 signal: s.name.clone(),
                 value: v,
                 min,

@@ -25,7 +25,7 @@
 use socketcan::Id;
 
 /// CRC-8/SAE-J1850 (poly 0x1D, init 0xFF, xorout 0xFF).
-pub const CRC8: crc::Crc<u8> = crc::Crc::<u8>::new(&crc::CRC_8_SAE_J1850);
+pub static CRC8: crc::Crc<u8> = crc::Crc::<u8>::new(&crc::CRC_8_SAE_J1850);
 
 /// The data id of a CAN id, the 16 bits the CRC starts with.
 pub use crate::e2e::can_id_data_id as data_id;
