@@ -109,6 +109,12 @@ struct Participant {
     sock: Socket,
     filters: FilterSet,
     recv_own: bool,
+    /// Takes the host's frames in [`message::Kind::FrameBatch`] records (Hello's
+    /// `one_frame_per_record` clears it).
+    batches: bool,
+    /// Takes CAN FD frames (SocketCAN's `CAN_RAW_FD_FRAMES`; on unless Hello said
+    /// `classic_only`).
+    fd_frames: bool,
     backlog: VecDeque<Vec<u8>>,
     dropped: u64,
     dead: Option<String>,
@@ -119,6 +125,11 @@ struct Participant {
 }
 
 impl Participant {
+    /// Whether this participant's filters and options let a frame through.
+    fn wants(&self, frame: &CanAnyFrame) -> bool {
+        (self.fd_frames || !matches!(frame, CanAnyFrame::Fd(_))) && self.filters.accepts(frame)
+    }
+
     /// Adds one of the host's frames to this participant's batch, handing the batch to
     /// the socket first if it is full.
     fn batch_frame(&mut self, frame: &CanAnyFrame, ts: u64, own: bool, limit: usize) {
@@ -188,6 +199,18 @@ impl Participant {
             }
         }
     }
+}
+
+/// Encodes one frame record into `out`.
+fn encode_frame(out: &mut Vec<u8>, frame: &CanAnyFrame, timestamp: u64, own: bool) {
+    message::encode(
+        &Message::Frame {
+            frame: *frame,
+            timestamp,
+            own,
+        },
+        out,
+    );
 }
 
 /// Who sent a frame.
@@ -381,33 +404,32 @@ impl Host {
         let limit = self.cfg.backlog_limit;
         if from == Sender::Local && self.cfg.batch_sends {
             // Into each receiver's batch; it leaves at the host's next wait.
+            let mut single = false;
             for p in &mut self.participants {
-                if p.filters.accepts(frame) {
-                    p.batch_frame(frame, ts, false, limit);
+                if p.wants(frame) {
+                    if p.batches {
+                        p.batch_frame(frame, ts, false, limit);
+                    } else {
+                        single = true;
+                    }
+                }
+            }
+            if single {
+                encode_frame(&mut self.enc, frame, ts, false);
+                for p in self.participants.iter_mut().filter(|p| !p.batches) {
+                    if p.wants(frame) {
+                        p.push(&self.enc, limit);
+                    }
                 }
             }
             self.deliver_local(frame, ts, true);
             return;
         }
-        message::encode(
-            &Message::Frame {
-                frame: *frame,
-                timestamp: ts,
-                own: false,
-            },
-            &mut self.enc,
-        );
-        message::encode(
-            &Message::Frame {
-                frame: *frame,
-                timestamp: ts,
-                own: true,
-            },
-            &mut self.enc_own,
-        );
+        encode_frame(&mut self.enc, frame, ts, false);
+        encode_frame(&mut self.enc_own, frame, ts, true);
         for (i, p) in self.participants.iter_mut().enumerate() {
             let own = from == Sender::Remote(i);
-            if (own && !p.recv_own) || !p.filters.accepts(frame) {
+            if (own && !p.recv_own) || !p.wants(frame) {
                 continue;
             }
             // The host's batched frames went on the wire first: they go out first.
@@ -495,6 +517,7 @@ impl Host {
             Message::SetFilters(fs) => self.participants[i].filters.filters = fs,
             Message::SetErrorMask(m) => self.participants[i].filters.error_mask = m,
             Message::SetRecvOwn(on) => self.participants[i].recv_own = on,
+            Message::SetFdFrames(on) => self.participants[i].fd_frames = on,
             Message::SetTime(t) => {
                 // Frames already read were sent before the clock moved.
                 self.drain_pending();
@@ -504,8 +527,16 @@ impl Host {
                 let s = self.stats();
                 self.reply(i, &Message::StatsReply(s));
             }
-            Message::Hello(label) => {
-                let label = label
+            Message::Hello(hello) => {
+                let limit = self.cfg.backlog_limit;
+                let p = &mut self.participants[i];
+                // Frames batched before it said how it wants them go first, as a batch,
+                // before the Welcome: what came before the Welcome came before it joined.
+                p.flush_batch(limit);
+                p.batches = !hello.one_frame_per_record;
+                p.fd_frames = !hello.classic_only;
+                let label = hello
+                    .label
                     .chars()
                     .filter(|c| !c.is_control())
                     .take(200)
@@ -545,6 +576,8 @@ impl Host {
                         sock,
                         filters: FilterSet::default(),
                         recv_own: false,
+                        batches: true,
+                        fd_frames: true,
                         backlog: VecDeque::new(),
                         dropped: 0,
                         dead: None,

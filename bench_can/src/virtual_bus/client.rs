@@ -88,7 +88,7 @@ impl Client {
         };
         // The Welcome is taken whenever it arrives: waiting for it here would deadlock a
         // client whose broker is a `Host` driven by the same thread.
-        c.write(&Message::Hello(label.to_string()))
+        c.write(&Message::Hello(message::Hello::new(label)))
             .map_err(|e| OpenError::Handshake {
                 spec: c.spec.clone(),
                 what: e.to_string(),

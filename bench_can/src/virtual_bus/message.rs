@@ -8,7 +8,7 @@
 //! |---|---|---|
 //! | 0 | 1 | magic `0xCB` |
 //! | 1 | 1 | kind ([`Kind`]) |
-//! | 2 | 1 | flags (bit 0: own message echoed back) |
+//! | 2 | 1 | flags (Frame: bit 0 own message echoed back; Hello: bit 0 one frame per record, bit 1 no CAN FD frames until asked; Welcome: bit 0 virtual time) |
 //! | 3 | 1 | reserved, 0 |
 //! | 4 | 4 | aux: filter count, error mask, switch value, participant id |
 //! | 8 | 8 | timestamp, ns of bus time |
@@ -80,6 +80,8 @@ pub enum Kind {
     Error = 10,
     /// Several frames in one record (broker to participant).
     FrameBatch = 11,
+    /// Switch the delivery of CAN FD frames (SocketCAN's `CAN_RAW_FD_FRAMES`).
+    SetFdFrames = 12,
 }
 
 impl Kind {
@@ -96,6 +98,7 @@ impl Kind {
             9 => Kind::Welcome,
             10 => Kind::Error,
             11 => Kind::FrameBatch,
+            12 => Kind::SetFdFrames,
             _ => return None,
         })
     }
@@ -168,15 +171,46 @@ pub enum Message {
     StatsRequest,
     /// Statistics.
     StatsReply(Stats),
-    /// A participant's label.
-    Hello(String),
+    /// A participant's label and how it wants its frames.
+    Hello(Hello),
     /// Join accepted.
     Welcome(Welcome),
     /// A refusal, with the reason.
     Error(String),
     /// Several frames, in wire order ([`Kind::FrameBatch`]).
     FrameBatch(Vec<BatchedFrame>),
+    /// CAN FD frames delivered or not.
+    SetFdFrames(bool),
 }
+
+/// A participant's first message.
+///
+/// The two options exist for participants that hand the socket itself to a program
+/// (the preload library): there one record must be one frame, so that `poll(2)` on the
+/// socket means "a frame is ready", and a program that never enabled
+/// `CAN_RAW_FD_FRAMES` must not see FD frames, as with the kernel.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Hello {
+    /// Who this is (shown in the broker's events).
+    pub label: String,
+    /// Every frame in its own [`Kind::Frame`] record, never a [`Kind::FrameBatch`].
+    pub one_frame_per_record: bool,
+    /// No CAN FD frames until [`Message::SetFdFrames`] asks for them.
+    pub classic_only: bool,
+}
+
+impl Hello {
+    /// A participant that takes the broker's defaults (batches, FD frames).
+    pub fn new(label: impl Into<String>) -> Hello {
+        Hello {
+            label: label.into(),
+            ..Hello::default()
+        }
+    }
+}
+
+const HELLO_ONE_FRAME_PER_RECORD: u8 = 1;
+const HELLO_CLASSIC_ONLY: u8 = 2;
 
 /// One frame of a [`Message::FrameBatch`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -263,10 +297,20 @@ pub fn encode(msg: &Message, out: &mut Vec<u8>) {
                 out.extend_from_slice(&v.to_le_bytes());
             }
         }
-        Message::Hello(label) => {
-            header(out, Kind::Hello, 0, 0, 0);
-            out.extend_from_slice(text_prefix(label).as_bytes());
+        Message::Hello(h) => {
+            let flags = if h.one_frame_per_record {
+                HELLO_ONE_FRAME_PER_RECORD
+            } else {
+                0
+            } | if h.classic_only {
+                HELLO_CLASSIC_ONLY
+            } else {
+                0
+            };
+            header(out, Kind::Hello, flags, 0, 0);
+            out.extend_from_slice(text_prefix(&h.label).as_bytes());
         }
+        Message::SetFdFrames(on) => header(out, Kind::SetFdFrames, 0, u32::from(*on), 0),
         Message::Welcome(w) => {
             header(
                 out,
@@ -478,6 +522,10 @@ pub fn decode(bytes: &[u8]) -> Result<Message, MessageError> {
             need(body.is_empty())?;
             Message::SetTime(ts)
         }
+        Kind::SetFdFrames => {
+            need(body.is_empty() && aux <= 1)?;
+            Message::SetFdFrames(aux == 1)
+        }
         Kind::StatsRequest => {
             need(body.is_empty())?;
             Message::StatsRequest
@@ -495,7 +543,11 @@ pub fn decode(bytes: &[u8]) -> Result<Message, MessageError> {
         }
         Kind::Hello => {
             need(body.len() <= MAX_TEXT)?;
-            Message::Hello(String::from_utf8(body.to_vec()).map_err(|_| MessageError::Text)?)
+            Message::Hello(Hello {
+                label: String::from_utf8(body.to_vec()).map_err(|_| MessageError::Text)?,
+                one_frame_per_record: flags & HELLO_ONE_FRAME_PER_RECORD != 0,
+                classic_only: flags & HELLO_CLASSIC_ONLY != 0,
+            })
         }
         Kind::Welcome => {
             need(body.len() == 8)?;
@@ -538,12 +590,17 @@ mod tests {
                 let label = "a".repeat(pad) + &ch.to_string().repeat(MAX_TEXT);
                 cut_inside += usize::from(!label.is_char_boundary(MAX_TEXT));
                 let mut out = Vec::new();
-                for msg in [Message::Hello(label.clone()), Message::Error(label.clone())] {
+                for msg in [
+                    Message::Hello(Hello::new(label.clone())),
+                    Message::Error(label.clone()),
+                ] {
                     encode(&msg, &mut out);
                     assert!(out.len() - HEADER <= MAX_TEXT);
                     let back = decode(&out).unwrap();
-                    let (Message::Hello(text) | Message::Error(text)) = &back else {
-                        panic!("{back:?}")
+                    let text = match &back {
+                        Message::Hello(h) => &h.label,
+                        Message::Error(text) => text,
+                        _ => panic!("{back:?}"),
                     };
                     assert!(label.starts_with(text.as_str()) && text.len() + 3 >= MAX_TEXT);
                     assert!(!text.contains('\u{FFFD}'), "no replacement character");
@@ -592,7 +649,19 @@ mod tests {
                 now_ns: 5,
                 dropped: 6,
             }),
-            Message::Hello("pid 12 bench-controller".into()),
+            Message::Hello(Hello::new("pid 12 bench-controller")),
+            Message::Hello(Hello {
+                label: "pid 13 candump".into(),
+                one_frame_per_record: true,
+                classic_only: true,
+            }),
+            Message::Hello(Hello {
+                label: String::new(),
+                one_frame_per_record: false,
+                classic_only: true,
+            }),
+            Message::SetFdFrames(true),
+            Message::SetFdFrames(false),
             Message::Welcome(Welcome {
                 participant: 3,
                 now_ns: 9,

@@ -626,7 +626,7 @@ fn a_client_takes_unasked_messages_the_same_way_in_recv_and_stats() {
     let n = unsafe { libc::recv(broker.as_raw_fd(), hello.as_mut_ptr().cast(), 256, 0) };
     assert_eq!(
         message::decode(&hello[..n as usize]).unwrap(),
-        message::Message::Hello("unasked".into())
+        message::Message::Hello(message::Hello::new("unasked"))
     );
     let send = |m: message::Message| {
         let mut buf = Vec::new();

@@ -217,6 +217,11 @@ pub fn run(a: Args) -> CliResult {
     progress.finish();
     let mut outcome = match result {
         Ok(o) => o,
+        // Not startable under the preload library (a static binary, no library, a kernel
+        // bus): the scenario asks for what cannot be, nothing was started.
+        Err(e @ RunError::Supervise(hil_engine::supervise::SuperviseError::Preload(_))) => {
+            return Err(e).input();
+        }
         Err(e @ RunError::Supervise(_)) => {
             return Err(Failure {
                 exit: Exit::ControllerFault,

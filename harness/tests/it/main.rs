@@ -15,6 +15,7 @@ mod interop;
 mod limits;
 mod mobile;
 mod paper;
+mod preload;
 mod realtime;
 mod report_md;
 #[cfg(feature = "rerun")]

@@ -24,7 +24,7 @@ use crate::realtime::group::{self, ProcessGrant};
 use crate::realtime::{self, RealtimeOptions, Refusal};
 use crate::record::Recorder;
 use crate::scenario::{Mode, Prepared};
-use crate::supervise::{ControllerSpec, Supervised};
+use crate::supervise::{ControllerSpec, Supervised, preload};
 use crate::types::CylinderRow;
 
 /// What the controller was granted in real time (`None`: not asked for, or refused),
@@ -95,13 +95,27 @@ impl<'a, B: RunBus> Run<'a, B> {
         let output_names: Vec<String> = outputs.iter().map(|(_, n)| n.clone()).collect();
         let mut rec = Recorder::create(&prepared.out_dir, &interface, &names, &output_names)?;
         rec.observe(opts.observer);
+        let mut env = sc.controller.env.clone();
+        let argv: Vec<String> = prepared
+            .controller_argv
+            .iter()
+            .map(|a| a.replace("{bus}", &bus_name))
+            .collect();
+        if let Some(p) = &sc.controller.preload {
+            // Checked before the spawn: after it, a controller the library cannot reach
+            // would only show as one that never answers.
+            preload::check_program(&argv[0], prepared.controller_cwd.as_deref())?;
+            let library = preload::library()?;
+            env.extend(preload::environment(
+                &library,
+                &p.interface,
+                &bus_name,
+                &env,
+            )?);
+        }
         let spec = ControllerSpec {
-            argv: prepared
-                .controller_argv
-                .iter()
-                .map(|a| a.replace("{bus}", &bus_name))
-                .collect(),
-            env: sc.controller.env.clone(),
+            argv,
+            env,
             cwd: prepared.controller_cwd.clone(),
             output_limit: crate::supervise::output::DEFAULT_OUTPUT_LIMIT,
         };

@@ -86,6 +86,24 @@ pub struct ControllerSection {
     /// Virtual time without a heartbeat that puts the plant in its safe state, s.
     #[serde(default = "default_hb_timeout")]
     pub heartbeat_timeout_s: f64,
+    /// Run the controller under the CAN preload library: an unmodified SocketCAN program
+    /// whose sockets join this run's virtual bus (docs/preload.md).
+    #[serde(default)]
+    pub preload: Option<PreloadSection>,
+}
+
+/// `[controller.preload]`: the SocketCAN interface the controller opens, which the
+/// preload library maps to the run's virtual bus.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PreloadSection {
+    /// The interface name (default `vcan0`).
+    #[serde(default = "default_preload_interface")]
+    pub interface: String,
+}
+
+fn default_preload_interface() -> String {
+    "vcan0".into()
 }
 
 /// `[criteria.<cylinder>]`: limits on the tracking error, mm (absent: not checked).

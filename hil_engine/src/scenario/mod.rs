@@ -198,6 +198,21 @@ impl Scenario {
                     ),
                 );
             }
+            if let Some(p) = &file.controller.preload {
+                let name = &p.interface;
+                if name.is_empty()
+                    || name.len() > 15
+                    || name.bytes().any(|b| b"/:=,".contains(&b) || b <= b' ')
+                {
+                    v.fail(
+                        "preload.interface",
+                        format!(
+                            "'{name}' is no interface name: 1 to 15 bytes, without '/', ':', \
+                             '=', ',' or white space"
+                        ),
+                    );
+                }
+            }
             // exec(2) takes C strings: a NUL would end the run as a spawn failure.
             for (i, a) in file.controller.command.iter().enumerate() {
                 if a.contains('\0') {

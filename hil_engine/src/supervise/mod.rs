@@ -23,8 +23,13 @@
 //! normally. It is `hil`'s own child, not the controller's, so that `hil` reaps it: a
 //! watcher orphaned to an init that does not reap (a container's) would leave a zombie
 //! in the group, and "the group is gone" would never hold.
+//!
+//! Why a SIGCHLD counter: the tick loop asks after the controller every tick, and a
+//! `waitpid` per tick is a system call per tick (a few per cent of a lockstep tick).
+//! [`Supervised::poll`] calls it only when a SIGCHLD arrived since it last looked.
 
 pub mod output;
+pub mod preload;
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -33,6 +38,8 @@ use std::os::fd::{AsRawFd, OwnedFd};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use nix::sys::signal::{Signal, killpg};
@@ -49,6 +56,9 @@ pub enum SuperviseError {
         /// Why.
         source: std::io::Error,
     },
+    /// It cannot run under the CAN preload library ([`preload`]): invalid input.
+    #[error("[controller.preload]: {0}")]
+    Preload(String),
     /// `exec` failed.
     #[error("cannot start controller `{program}`: {source}")]
     Spawn {
@@ -121,6 +131,8 @@ pub struct Supervised {
     child: Child,
     pgid: libc::pid_t,
     ended: Option<Ended>,
+    /// [`CHILD_EVENTS`] when [`poll`](Self::poll) last asked (`None`: ask every time).
+    polled_at: Option<usize>,
     stopped_by_us: bool,
     copiers: Vec<output::Copier>,
     /// The death watch ([`DeathWatch`]), reaped in [`stop`](Self::stop).
@@ -153,6 +165,8 @@ impl Supervised {
         if let Some(c) = &spec.cwd {
             cmd.current_dir(c);
         }
+        // The SIGCHLD counter runs before the child does: its end cannot go uncounted.
+        child_events();
         let child = cmd.spawn().map_err(|source| SuperviseError::Spawn {
             program: spec.argv[0].clone(),
             source,
@@ -172,6 +186,7 @@ impl Supervised {
             child,
             pgid,
             ended: None,
+            polled_at: None,
             stopped_by_us: false,
             copiers,
             watch,
@@ -194,12 +209,18 @@ impl Supervised {
         self.child.id()
     }
 
-    /// Whether it has ended, without blocking (`try_wait`). Once seen, the end is kept.
+    /// Whether it has ended, without blocking (`try_wait`, when a SIGCHLD came since the
+    /// last look). Once seen, the end is kept.
     pub fn poll(&mut self) -> Option<&Ended> {
-        if self.ended.is_none()
-            && let Ok(Some(s)) = self.child.try_wait()
-        {
-            self.ended = Some(Ended::from_status(s));
+        if self.ended.is_none() {
+            // Read before the wait: a child ending after it counts for the next look.
+            let events = child_events();
+            if events.is_none() || events != self.polled_at {
+                if let Ok(Some(s)) = self.child.try_wait() {
+                    self.ended = Some(Ended::from_status(s));
+                }
+                self.polled_at = events;
+            }
         }
         self.ended.as_ref()
     }
@@ -300,6 +321,26 @@ impl DeathWatch {
             && std::io::Error::last_os_error().raw_os_error() == Some(libc::EINTR)
         {}
     }
+}
+
+/// SIGCHLDs this process received (see the module's docs).
+static CHILD_EVENTS: AtomicUsize = AtomicUsize::new(0);
+
+/// The SIGCHLD count, the handler installed on first use; `None` if it cannot be (then
+/// every look is a `waitpid`).
+fn child_events() -> Option<usize> {
+    static INSTALLED: OnceLock<bool> = OnceLock::new();
+    let installed = *INSTALLED.get_or_init(|| {
+        // SAFETY: the action is one atomic increment, async-signal-safe; signal-hook
+        // chains any handler installed before.
+        unsafe {
+            signal_hook::low_level::register(libc::SIGCHLD, || {
+                CHILD_EVENTS.fetch_add(1, Ordering::SeqCst);
+            })
+        }
+        .is_ok()
+    });
+    installed.then(|| CHILD_EVENTS.load(Ordering::SeqCst))
 }
 
 /// The watcher's whole life, in the forked child of a multithreaded `hil`: joins group
