@@ -19,13 +19,25 @@ use crate::metrics::{Latency, LatencyRecorder, PeriodStats, TrackingMetrics, Tra
 use crate::scenario::{Mode, Scenario};
 use crate::types::{BadFrames, FaultEvent};
 
-/// Version of the `report.json` schema. 1.4 added `realtime.controller_processes[]` and
+/// Version of the `report.json` schema. 1.5 added `controller_preload` (a controller run
+/// under the CAN preload library). 1.4 added `realtime.controller_processes[]` and
 /// the per-message CRC and counter errors of `can.periods[]`. 1.3 added the per-id cycle times, gaps and
 /// timeouts of `can.periods[]`. 1.1 added (additively) per-step metrics
 /// (`steps[]`, `rise_time_s`, `overshoot_mm`), `command_total_variation_v_per_s`,
 /// `can.periods[]`, `can.periods_untracked_frames`, `can.safe_state_trips` and the
 /// criteria on them.
-pub const SCHEMA_VERSION: &str = "1.4";
+pub const SCHEMA_VERSION: &str = "1.5";
+
+/// How a controller under the CAN preload library was started.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PreloadReport {
+    /// The interface name it opens.
+    pub interface: String,
+    /// `HIL_CAN_MAP` as it got it.
+    pub map: String,
+    /// The library (`LD_PRELOAD`'s first entry).
+    pub library: PathBuf,
+}
 
 /// What a run gives back: its [`Report`] (what `report.json` holds), the in-memory
 /// [`Evidence`] behind it, and where its files are. Callers take what they need from
@@ -203,6 +215,9 @@ pub struct Report {
     pub controller_pid: Option<u32>,
     /// How the controller ended.
     pub controller_end: Option<String>,
+    /// The controller ran under the CAN preload library (`[controller.preload]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller_preload: Option<PreloadReport>,
     /// Per cylinder.
     pub cylinders: BTreeMap<String, CylinderReport>,
     /// Bus and timing.
@@ -269,6 +284,7 @@ impl Report {
             controller: Vec::new(),
             controller_pid: None,
             controller_end: None,
+            controller_preload: None,
             cylinders,
             can,
             criteria,

@@ -85,16 +85,27 @@ impl Bus {
         c
     }
 
-    /// Serves until `n` participants have joined (and said hello), or panics.
+    /// Serves until `n` participants have joined through the library and said hello (so
+    /// their options are in place), or panics.
     pub fn await_participants(&mut self, n: usize) {
-        assert!(
-            self.host.wait_for_participants(n, Duration::from_secs(20)),
-            "{n} participants did not join bus {} within 20 s (have {})",
-            self.name,
-            self.host.participant_count()
-        );
-        // Their Hello and options are read in the next rounds.
-        self.serve(Duration::from_millis(100));
+        let deadline = Instant::now() + Duration::from_secs(20);
+        let joined = |h: &Host| {
+            h.participant_labels()
+                .iter()
+                .filter(|l| l.contains("LD_PRELOAD"))
+                .count()
+        };
+        while joined(&self.host) < n {
+            assert!(
+                Instant::now() < deadline,
+                "{n} participants did not join bus {} within 20 s: {:?}",
+                self.name,
+                self.host.participant_labels()
+            );
+            self.serve(Duration::from_millis(10));
+        }
+        // The options they sent after their Hello are read in the next rounds.
+        self.serve(Duration::from_millis(50));
     }
 
     /// Serves the bus for `d`.

@@ -76,3 +76,48 @@ fn python_can_socketcan_sends_and_receives_under_the_library() {
         "timestamp {t}: not the bus's virtual time"
     );
 }
+
+/// A CAN socket survives `dup`, `fork` and `exec` as the kernel's does: a duplicate sends
+/// on it, a forked child sends on it, and a new program `exec`ed with it inherited (whose
+/// library starts with an empty table) adopts it — Python's `socket.socket(fileno=...)`
+/// asks `SO_DOMAIN`/`SO_TYPE`/`SO_PROTOCOL`, gets `AF_CAN`/`SOCK_RAW`/`CAN_RAW`, sends,
+/// and receives the bus's answer.
+#[test]
+fn a_can_socket_survives_dup_fork_and_exec() {
+    let Some(py) = python("a_can_socket_survives_dup_fork_and_exec") else {
+        return;
+    };
+    const PARENT: &str = r#"
+import os, socket, struct, sys
+s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+s.bind(("vcan0",))
+frame = lambda i, b: struct.pack("=IB3x8s", i, 1, bytes([b]) + bytes(7))
+d = socket.socket(fileno=os.dup(s.fileno()))
+d.send(frame(0x101, 1))
+pid = os.fork()
+if pid == 0:
+    s.send(frame(0x102, 2))
+    os._exit(0)
+os.waitpid(pid, 0)
+os.set_inheritable(s.fileno(), True)
+child = "import socket, struct, sys\n" \
+    "c = socket.socket(fileno=int(sys.argv[1]))\n" \
+    "print('family', c.family == socket.AF_CAN, c.type == socket.SOCK_RAW, c.proto == socket.CAN_RAW, flush=True)\n" \
+    "c.send(struct.pack('=IB3x8s', 0x103, 1, bytes([3]) + bytes(7)))\n" \
+    "c.settimeout(10)\n" \
+    "i, n, data = struct.unpack('=IB3x8s', c.recv(16))\n" \
+    "print('child got', hex(i), data[:n].hex(), flush=True)\n"
+os.execv(sys.executable, [sys.executable, "-c", child, str(s.fileno())])
+"#;
+    let mut bus = Bus::new();
+    let child = bus.command(&py).args(["-c", PARENT]).spawn().unwrap();
+    let got = bus.receive(3, Duration::from_secs(30));
+    let texts: Vec<String> = got.iter().map(frame_text).collect();
+    assert_eq!(texts, ["101#01", "102#02", "103#03"], "dup, fork, exec");
+    bus.send("456#AB");
+    bus.serve(Duration::from_millis(200));
+    let (status, out, err) = finish(child, Duration::from_secs(30));
+    assert!(status.success(), "{status}: {out}\n{err}");
+    assert!(out.contains("family True True True"), "{out}\n{err}");
+    assert!(out.contains("child got 0x456 ab"), "{out}\n{err}");
+}

@@ -168,6 +168,16 @@ fn the_c_socketcan_controller_passes_the_preload_scenario_in_real_time() {
             }) && stderr.contains("finished after"),
             "{stderr}"
         );
+        let p = &r["controller_preload"];
+        assert_eq!(p["interface"], "vcan0", "{p}");
+        assert!(
+            p["map"].as_str().unwrap().starts_with("vcan0=virtual:")
+                && p["library"]
+                    .as_str()
+                    .unwrap()
+                    .ends_with("libhil_can_preload.so"),
+            "{p}"
+        );
         let periods = r["can"]["periods"].as_array().unwrap();
         let cmd = periods
             .iter()
@@ -201,6 +211,21 @@ fn a_statically_linked_controller_is_refused_before_the_run() {
     assert!(
         d.stderr.contains("static_controller is statically linked")
             && d.stderr.contains("LD_PRELOAD cannot reach"),
+        "{}",
+        d.stderr
+    );
+    assert!(!out.join("report.json").exists(), "nothing may have run");
+    // `hil check` says the same, at the scenario's field.
+    let text = read(&sc).replace(
+        "command = [\"mini_excavator_controller\"",
+        &format!("command = [\"{}\"", ctl.display()),
+    );
+    std::fs::write(&sc, text).unwrap();
+    let d = run(&["check", sc.to_str().unwrap()]);
+    d.assert_code(2);
+    assert!(
+        d.stderr.contains("controller.preload: ")
+            && d.stderr.contains("static_controller is statically linked"),
         "{}",
         d.stderr
     );

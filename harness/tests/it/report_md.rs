@@ -60,7 +60,7 @@ fn a_run_writes_report_md_with_charts_of_its_own_data() {
     let d = hil_run_p(&sc, &out, &[]);
     d.assert_code(0);
     let r = report(&out);
-    assert_eq!(r["schema_version"], "1.4");
+    assert_eq!(r["schema_version"], "1.5");
 
     // report.json: the new figures.
     let b = &r["cylinders"]["bucket"];

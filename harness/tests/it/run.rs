@@ -41,7 +41,7 @@ fn bucket_step_passes_with_every_output_file() {
     }
     let r = report(&out);
     assert_eq!(r["verdict"], "pass");
-    assert_eq!(r["schema_version"], "1.4");
+    assert_eq!(r["schema_version"], "1.5");
     assert_eq!(r["mode"], "lockstep");
     assert_eq!(num(&r["sim_time_s"]), 2.0);
     let b = &r["cylinders"]["bucket"];

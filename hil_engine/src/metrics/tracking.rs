@@ -29,8 +29,9 @@ pub struct TrackingMetrics {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub step: Option<StepMetrics>,
     /// Step metrics of every step of a step or multi-step reference, in time order
-    /// (a single step: the same as `step`).
-    #[serde(skip_serializing_if = "Vec::is_empty")]
+    /// (a single step: the same as `step`). Left out of the JSON when there is none, so
+    /// read back as none when absent.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub steps: Vec<StepMetrics>,
     /// Total variation of the valve command, V (sum of |u_k - u_{k-1}|): input smoothness.
     pub command_total_variation_v: f64,

@@ -117,6 +117,7 @@ impl<B: RunBus> Run<'_, B> {
         report.controller = self.controller_argv;
         report.controller_pid = Some(self.ctrl.pid());
         report.controller_end = Some(describe(&ended, stopped_by_us));
+        report.controller_preload = self.preload;
         Ok(Outcome {
             report,
             evidence: Evidence {

@@ -323,6 +323,8 @@ struct Run<'a, B: RunBus> {
     bus_name: String,
     /// The controller's command line as run (`{bus}` replaced), for the report.
     controller_argv: Vec<String>,
+    /// How the controller was put under the CAN preload library, if it was.
+    preload: Option<crate::report::PreloadReport>,
     /// The cylinders' names, in `prepared.cylinders` order.
     names: Vec<String>,
     /// The plant outputs recorded besides the cylinders' ([`recorded_outputs`]).

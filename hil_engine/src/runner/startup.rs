@@ -101,17 +101,21 @@ impl<'a, B: RunBus> Run<'a, B> {
             .iter()
             .map(|a| a.replace("{bus}", &bus_name))
             .collect();
+        let mut preload_report = None;
         if let Some(p) = &sc.controller.preload {
-            // Checked before the spawn: after it, a controller the library cannot reach
-            // would only show as one that never answers.
-            preload::check_program(&argv[0], prepared.controller_cwd.as_deref())?;
+            // The program was checked in preparation (scenario/prepare.rs).
             let library = preload::library()?;
-            env.extend(preload::environment(
-                &library,
-                &p.interface,
-                &bus_name,
-                &env,
-            )?);
+            let vars = preload::environment(&library, &p.interface, &bus_name, &env)?;
+            preload_report = Some(crate::report::PreloadReport {
+                interface: p.interface.clone(),
+                map: vars
+                    .iter()
+                    .find(|(k, _)| k == "HIL_CAN_MAP")
+                    .map(|(_, v)| v.clone())
+                    .unwrap_or_default(),
+                library,
+            });
+            env.extend(vars);
         }
         let spec = ControllerSpec {
             argv,
@@ -146,6 +150,7 @@ impl<'a, B: RunBus> Run<'a, B> {
             tx_values: Vec::new(),
             bus_name,
             controller_argv: spec.argv,
+            preload: preload_report,
             output_values: vec![0.0; outputs.len()],
             outputs,
             realtime,

@@ -173,6 +173,22 @@ impl Scenario {
                 });
             }
         }
+        if self.file.controller.preload.is_some() {
+            // What the library cannot reach is refused here, so that `hil check` says so too.
+            let reach = crate::supervise::preload::check_program(&argv[0], cwd.as_deref())
+                .and_then(|()| crate::supervise::preload::library().map(drop));
+            if let Err(e) = reach {
+                let msg = e.to_string();
+                return Err(if controller_from_flag {
+                    ScenarioError::Flag {
+                        flag: "--controller",
+                        message: msg,
+                    }
+                } else {
+                    self.field("controller.preload", msg)
+                });
+            }
+        }
         check_out_dir(out_dir)?;
         Ok(Prepared {
             cylinders,

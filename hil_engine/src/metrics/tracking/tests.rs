@@ -275,3 +275,19 @@ fn running_sums_are_the_one_pass_figures() {
     assert!(!rec.series().is_exact());
     assert_eq!(m.steps.len(), 2);
 }
+
+/// Regression: `hil view` of any run whose reference has no step (a sine, a smooth move:
+/// `excavator_soil.toml`) failed with "report.json:36: missing field `steps`": the list
+/// was left out of the JSON when empty but required when read back.
+#[test]
+fn metrics_without_steps_read_back_from_their_json() {
+    let m = TrackingMetrics {
+        samples: 3,
+        max_abs_error_mm: 1.5,
+        ..TrackingMetrics::default()
+    };
+    let json = serde_json::to_string(&m).unwrap();
+    assert!(!json.contains("steps"), "{json}");
+    let back: TrackingMetrics = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, m);
+}
