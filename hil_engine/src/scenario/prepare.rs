@@ -155,39 +155,35 @@ impl Scenario {
                 format!("no such directory {}", c.display()),
             ));
         }
+        // A controller problem is the `--controller` flag's when it gave the command line.
+        let blame = |field: &str, message: String| {
+            if controller_from_flag {
+                ScenarioError::Flag {
+                    flag: "--controller",
+                    message,
+                }
+            } else {
+                self.field(field, message)
+            }
+        };
         let mut argv = self.file.controller.command.clone();
         match resolve_program(&argv[0], cwd.as_deref()) {
             Some(p) => argv[0] = p.display().to_string(),
             None => {
-                let msg = format!(
-                    "program `{}` not found (not a file, not beside hil, not on PATH) or not executable",
-                    argv[0]
-                );
-                return Err(if controller_from_flag {
-                    ScenarioError::Flag {
-                        flag: "--controller",
-                        message: msg,
-                    }
-                } else {
-                    self.field("controller.command", msg)
-                });
+                return Err(blame(
+                    "controller.command",
+                    format!(
+                        "program `{}` not found (not a file, not beside hil, not on PATH) or not executable",
+                        argv[0]
+                    ),
+                ));
             }
         }
         if self.file.controller.preload.is_some() {
             // What the library cannot reach is refused here, so that `hil check` says so too.
-            let reach = crate::supervise::preload::check_program(&argv[0], cwd.as_deref())
-                .and_then(|()| crate::supervise::preload::library().map(drop));
-            if let Err(e) = reach {
-                let msg = e.to_string();
-                return Err(if controller_from_flag {
-                    ScenarioError::Flag {
-                        flag: "--controller",
-                        message: msg,
-                    }
-                } else {
-                    self.field("controller.preload", msg)
-                });
-            }
+            crate::supervise::preload::check_program(&argv[0], cwd.as_deref())
+                .and_then(|()| crate::supervise::preload::library().map(drop))
+                .map_err(|e| blame("controller.preload", e.to_string()))?;
         }
         check_out_dir(out_dir)?;
         Ok(Prepared {
