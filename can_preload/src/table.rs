@@ -8,11 +8,11 @@
 //! kernel.
 //!
 //! Every call of the program on *any* descriptor asks this table first, so the common
-//! case — no CAN socket at all — is one relaxed atomic load.
+//! case — not a CAN socket — is one atomic load of a bit, without a lock.
 
 use std::collections::HashMap;
 use std::ffi::c_int;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use bench_can::CanFilter;
@@ -111,7 +111,13 @@ impl CanSocket {
 /// A CAN socket's settings, shared by the descriptors that `dup` made of it.
 pub type Shared = Arc<Mutex<CanSocket>>;
 
-static ANY: AtomicBool = AtomicBool::new(false);
+/// One bit per descriptor below [`MARKED`]: set while it is a CAN socket. Reads and writes
+/// of every other descriptor look here and go on without taking a lock, so that a signal
+/// handler's `write` (a self-pipe, Python's wakeup fd) cannot deadlock on a lock the code
+/// it interrupted holds.
+static MARKS: [AtomicU64; MARKED / 64] = [const { AtomicU64::new(0) }; MARKED / 64];
+/// Descriptors at or above this are looked up in the table itself.
+const MARKED: usize = 65_536;
 static TABLE: Mutex<Option<HashMap<c_int, Shared>>> = Mutex::new(None);
 
 fn table() -> MutexGuard<'static, Option<HashMap<c_int, Shared>>> {
@@ -120,9 +126,36 @@ fn table() -> MutexGuard<'static, Option<HashMap<c_int, Shared>>> {
     TABLE.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// Whether `fd` may be a CAN socket (`false`: certainly not).
+fn marked(fd: c_int) -> bool {
+    match usize::try_from(fd) {
+        Ok(i) if i < MARKED => MARKS[i / 64].load(Ordering::Acquire) & (1 << (i % 64)) != 0,
+        Ok(_) => ANY_HIGH.load(Ordering::Acquire),
+        Err(_) => false,
+    }
+}
+
+fn mark(fd: c_int, on: bool) {
+    match usize::try_from(fd) {
+        Ok(i) if i < MARKED => {
+            let bit = 1u64 << (i % 64);
+            if on {
+                MARKS[i / 64].fetch_or(bit, Ordering::Release);
+            } else {
+                MARKS[i / 64].fetch_and(!bit, Ordering::Release);
+            }
+        }
+        Ok(_) if on => ANY_HIGH.store(true, Ordering::Release),
+        _ => {}
+    }
+}
+
+/// Some CAN socket has a descriptor at or above [`MARKED`].
+static ANY_HIGH: AtomicBool = AtomicBool::new(false);
+
 /// The CAN socket behind `fd`, if it is one.
 pub fn get(fd: c_int) -> Option<Shared> {
-    if !ANY.load(Ordering::Relaxed) {
+    if !marked(fd) {
         return None;
     }
     table().as_ref()?.get(&fd).cloned()
@@ -130,19 +163,41 @@ pub fn get(fd: c_int) -> Option<Shared> {
 
 /// Records `fd` as a CAN socket.
 pub fn insert(fd: c_int, sock: Shared) {
-    ANY.store(true, Ordering::Relaxed);
     table().get_or_insert_with(HashMap::new).insert(fd, sock);
+    mark(fd, true);
 }
 
 /// Forgets `fd` (closed, or replaced by `dup2`).
 pub fn remove(fd: c_int) -> Option<Shared> {
-    if !ANY.load(Ordering::Relaxed) {
+    if !marked(fd) {
         return None;
     }
+    mark(fd, false);
     table().as_mut()?.remove(&fd)
 }
 
 /// Locks one socket's settings.
 pub fn lock(sock: &Shared) -> MutexGuard<'_, CanSocket> {
     sock.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Descriptors are CAN sockets exactly between `insert` and `remove`, below and above
+    /// the marked range; duplicates share one socket's settings.
+    #[test]
+    fn descriptors_are_marked_from_insert_to_remove() {
+        for fd in [7, 63, 64, 65_535, 70_000] {
+            assert!(get(fd).is_none());
+            let sh: Shared = Arc::new(Mutex::new(CanSocket::default()));
+            insert(fd, sh.clone());
+            lock(&get(fd).unwrap()).recv_own = true;
+            assert!(lock(&sh).recv_own, "fd {fd}: one socket");
+            assert!(get(fd + 1).is_none(), "fd {fd}: only itself");
+            assert!(remove(fd).is_some());
+            assert!(get(fd).is_none() && remove(fd).is_none(), "fd {fd}");
+        }
+    }
 }
