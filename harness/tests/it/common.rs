@@ -226,6 +226,14 @@ pub fn dump(args: &[&str]) -> Running {
     p
 }
 
+/// One real-time run at a time across the suite: each puts its controller (and `hil`)
+/// under SCHED_FIFO on the 2 cores, and two at once take each other's CPU, so a test
+/// that counts deadline misses would count the other run's load.
+pub fn realtime_lock() -> std::sync::MutexGuard<'static, ()> {
+    static REALTIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    REALTIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// The workspace root.
 pub fn workspace() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -165,6 +165,7 @@ fn an_estop_from_a_third_process_latches_within_one_tick_in_lockstep() {
 
 #[test]
 fn an_estop_from_a_third_process_latches_within_one_tick_in_real_time() {
+    let _rt = crate::common::realtime_lock();
     let tmp = tempfile::tempdir().unwrap();
     let (code, r, stderr) = run_and_estop(tmp.path(), "realtime");
     assert_eq!(r["mode"], "realtime");

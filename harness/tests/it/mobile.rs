@@ -18,9 +18,6 @@ use crate::interop::python;
 
 const T: Duration = Duration::from_secs(180);
 
-/// One of these real-time runs at a time: each puts a Python controller under SCHED_FIFO
-/// on the same CPU, and two at one priority share it first come, first served.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 const PERIOD_S: f64 = 0.002;
 
 /// The shipped scenario, copied into `dir` with its relative paths made absolute and
@@ -54,7 +51,7 @@ fn controller(py: &Path, extra: &str) -> String {
 
 fn run(py: &Path, sc: &Path, out: &Path, extra: &str) -> (Done, serde_json::Value) {
     let ctl = controller(py, extra);
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = crate::common::realtime_lock();
     let d = run_for(&run_args(sc, out, Some(&ctl), &[]), T);
     let r = report(out);
     (d, r)

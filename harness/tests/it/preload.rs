@@ -17,9 +17,6 @@ use crate::common::{Done, read, report, run, run_args, run_for, serve, workspace
 
 const T: Duration = Duration::from_secs(180);
 
-/// One real-time run at a time (each puts its controller under SCHED_FIFO).
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 /// The library, where cargo builds it for this crate's tests (a dev-dependency).
 fn library() -> PathBuf {
     let deps = std::env::current_exe()
@@ -134,7 +131,7 @@ fn scenario(dir: &Path) -> PathBuf {
 }
 
 fn run_controller(sc: &Path, out: &Path, ctl: &str) -> Done {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = crate::common::realtime_lock();
     run_for(&run_args(sc, out, Some(ctl), &[]), T)
 }
 
